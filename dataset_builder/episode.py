@@ -1,0 +1,107 @@
+"""Running one seeded episode: reset, place, drive the expert, record, check success.
+
+The episode's only source of randomness is `np.random.default_rng(seed)` (and the global `np.random`,
+seeded too, for anything robosuite might draw), so the same seed gives a bitwise identical episode.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dataset_builder.tasks import TASKS, Choices, EpisodeSpec
+from dataset_builder.language.schema import Task
+from policies_free_scripts.common import PlanningError
+
+SETTLE_STEPS = 5  # objects settle on the table before the expert looks at them
+
+
+@dataclass
+class Episode:
+    """What one episode produced.
+
+    Attributes:
+        task: The task.
+        spec: Its random choices (with `seed`).
+        states: (T, 14) float32 observation.state per recorded frame.
+        actions: (T, 14) float32 action per recorded frame.
+        frames: (T, H, W, 3) uint8 front-camera frames (empty when not rendered).
+        success: Whether the simulator state shows the task done.
+        reason: Why (or why not).
+        tags: Table 4.1 tags of what happened (only for successes).
+        timings: Seconds spent in simulation and rendering.
+    """
+
+    task: Task
+    spec: EpisodeSpec
+    states: np.ndarray
+    actions: np.ndarray
+    frames: np.ndarray
+    success: bool
+    reason: str
+    tags: dict[str, str] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def seed(self) -> int:
+        return self.spec.seed
+
+
+def run_episode(world, task: Task | str, seed: int, choices: Choices | None = None, record_every: int = 1,
+                render: bool = True) -> Episode:
+    """Runs one seeded episode of `task` in `world` and records every `record_every`-th control step.
+
+    Args:
+        world: A `dataset_builder.world.sim.World`.
+        task: The task key.
+        seed: Episode seed.
+        choices: Allowed objects and colors.
+        record_every: Keep every k-th 20 Hz step (dataset fps = 20 / k).
+        render: Render the front camera at each recorded step.
+
+    Returns:
+        The recorded `Episode` (failed ones included, flagged).
+    """
+    task = Task(task)
+    t_sim = t_render = 0.0
+    rng = np.random.default_rng(seed)
+    np.random.seed(seed % 2**32)
+    impl = TASKS[task]()
+    spec = impl.sample(rng, choices or Choices())
+    spec.seed = seed
+    world.reset()
+    impl.reset_internal(world, spec, rng)
+    t0 = time.perf_counter()
+    world.step(world.state(), n=SETTLE_STEPS)
+    states, actions, frames = [], [], []
+    success, reason = False, ""
+    try:
+        for t, action in enumerate(impl.expert(world, spec)):
+            if t >= impl.max_steps:
+                raise PlanningError(f"expert exceeded {impl.max_steps} steps")
+            if t % record_every == 0:
+                states.append(world.state())
+                actions.append(np.asarray(action, dtype=np.float32))
+                if render:
+                    t1 = time.perf_counter()
+                    frames.append(world.render())
+                    t_render += time.perf_counter() - t1
+            world.step(action)
+        success, reason = impl.check_success(world, spec)
+    except PlanningError as e:
+        reason = f"planning failed: {e}"
+    t_sim = time.perf_counter() - t0 - t_render
+    tags = impl.tags(world, spec) if success else {}
+    return Episode(
+        task=task,
+        spec=spec,
+        states=np.asarray(states, np.float32).reshape(-1, 14),
+        actions=np.asarray(actions, np.float32).reshape(-1, 14),
+        frames=np.asarray(frames, np.uint8) if frames else np.zeros((0, 0, 0, 3), np.uint8),
+        success=success,
+        reason=reason,
+        tags=tags,
+        timings={"sim_s": t_sim, "render_s": t_render},
+    )

@@ -1,0 +1,11 @@
+"""The tasks of the thesis, one file each, registered in an explicit dict."""
+
+from dataset_builder.language.schema import Task
+from dataset_builder.tasks.base import Choices, EpisodeSpec, TaskBase
+from dataset_builder.tasks.pick import PickTask
+
+TASKS: dict[Task, type[TaskBase]] = {
+    Task.PICK: PickTask,
+}
+
+__all__ = ["TASKS", "Choices", "EpisodeSpec", "TaskBase"]

@@ -1,0 +1,115 @@
+"""What every task shares: named table locations, episode specs, the task interface.
+
+A task follows robosuite's hook skeleton (`two_arm_lift.py`), adapted to one shared compiled world:
+`sample` draws an episode spec from the episode's generator, `reset_internal` places the objects,
+`expert` is the scripted policy, `check_success` reads the simulator state, `tags` gives Table 4.1's
+tags of what actually happened. Shared constructor arguments are documented here once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task, validate_tags
+
+# Centre of each named location on the table (world frame, meters), from the robots' point of view:
+# front = away from the robots (+x), left = the robots' left (+y). See dataset_builder.language.schema.
+_X = {"back": -0.11, "mid": 0.0, "front": 0.11}
+_Y = {"right": -0.22, "mid": 0.0, "left": 0.22}
+LOCATION_XY: dict[Location, tuple[float, float]] = {
+    Location.CENTER: (_X["mid"], _Y["mid"]),
+    Location.FRONT: (_X["front"], _Y["mid"]),
+    Location.BACK: (_X["back"], _Y["mid"]),
+    Location.LEFT: (_X["mid"], _Y["left"]),
+    Location.RIGHT: (_X["mid"], _Y["right"]),
+    Location.TOP_LEFT: (_X["front"], _Y["left"]),
+    Location.TOP_RIGHT: (_X["front"], _Y["right"]),
+    Location.BOTTOM_LEFT: (_X["back"], _Y["left"]),
+    Location.BOTTOM_RIGHT: (_X["back"], _Y["right"]),
+}
+JITTER = 0.025  # uniform +- jitter around a location centre (cells are 0.11 / 0.22 m apart)
+YAW_RANGE = np.pi  # object headings are uniform over a full turn unless a condition narrows them
+
+
+def location_xy(loc: Location, rng: np.random.Generator, jitter: float = JITTER) -> np.ndarray:
+    """A random point of a named table location."""
+    x, y = LOCATION_XY[Location(loc)]
+    return np.array([x, y]) + rng.uniform(-jitter, jitter, 2)
+
+
+def locate(xy) -> Location:
+    """The named location whose centre is nearest to a table point (used to tag what was measured)."""
+    xy = np.asarray(xy)[:2]
+    return min(LOCATION_XY, key=lambda loc: float(np.sum((np.array(LOCATION_XY[loc]) - xy) ** 2)))
+
+
+@dataclass
+class EpisodeSpec:
+    """The random choices of one episode (subclassed per task).
+
+    Attributes:
+        seed: The episode seed; everything else was drawn from `np.random.default_rng(seed)`.
+    """
+
+    seed: int
+
+    def to_dict(self) -> dict:
+        """JSON-able form (enums as their values), stored as the episode's scene config."""
+        return {k: (v.value if hasattr(v, "value") else v) for k, v in asdict(self).items()}
+
+
+@dataclass
+class Choices:
+    """Which objects and colors a recording may use (all by default; narrowed by CLI flags or splits).
+
+    Attributes:
+        objects: Graspable objects allowed.
+        colors: Colors allowed.
+    """
+
+    objects: tuple[GraspObject, ...] = tuple(GraspObject)
+    colors: tuple[Color, ...] = tuple(Color)
+
+    def pick_object(self, rng: np.random.Generator) -> GraspObject:
+        return self.objects[int(rng.integers(len(self.objects)))]
+
+    def pick_color(self, rng: np.random.Generator, exclude: tuple[Color, ...] = ()) -> Color:
+        pool = [c for c in self.colors if c not in exclude] or list(self.colors)
+        return pool[int(rng.integers(len(pool)))]
+
+
+def pick_agent(rng: np.random.Generator) -> Agent:
+    """Left or right robot, uniformly."""
+    return (Agent.LEFT, Agent.RIGHT)[int(rng.integers(2))]
+
+
+class TaskBase:
+    """Interface of a task. Subclasses set `name` and implement the hooks."""
+
+    name: Task
+    max_steps: int = 600
+
+    def sample(self, rng: np.random.Generator, choices: Choices) -> EpisodeSpec:
+        """Draws the episode's random choices."""
+        raise NotImplementedError
+
+    def reset_internal(self, world, spec: EpisodeSpec, rng: np.random.Generator) -> None:
+        """Places the episode's objects in the (already reset) world."""
+        raise NotImplementedError
+
+    def expert(self, world, spec: EpisodeSpec):
+        """The scripted expert: a generator of 14-d actions."""
+        raise NotImplementedError
+
+    def check_success(self, world, spec: EpisodeSpec) -> tuple[bool, str]:
+        """(success, reason) read from the simulator state at the end of the episode."""
+        raise NotImplementedError
+
+    def tags(self, world, spec: EpisodeSpec) -> dict[str, str]:
+        """Table 4.1's tags of the episode, as measured."""
+        raise NotImplementedError
+
+    def _validated(self, tags: dict) -> dict[str, str]:
+        return validate_tags({"task": self.name.value, "action": self.name.value, **tags})

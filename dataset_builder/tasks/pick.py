@@ -1,0 +1,74 @@
+"""Pick: the named robot picks the named object from its table location and lifts it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task
+from dataset_builder.tasks.base import YAW_RANGE, Choices, EpisodeSpec, TaskBase, location_xy, pick_agent
+from dataset_builder.world.scene import object_name
+from policies_free_scripts import pick as pick_expert
+
+LIFTED = 0.10  # success: the object's centre ends at least this far above where it rested
+
+
+@dataclass
+class PickSpec(EpisodeSpec):
+    """One Pick episode."""
+
+    agent: Agent
+    object: GraspObject
+    color: Color
+    location: Location
+    xy: tuple[float, float] = (0.0, 0.0)
+    yaw: float = 0.0
+
+    @property
+    def body(self) -> str:
+        return object_name(self.object.value)
+
+
+class PickTask(TaskBase):
+    """Pick (Table 4.1: action, agent, color, object, direction = where it was picked from)."""
+
+    name = Task.PICK
+    max_steps = 200
+
+    def sample(self, rng: np.random.Generator, choices: Choices) -> PickSpec:
+        loc = tuple(Location)[int(rng.integers(len(Location)))]
+        xy = location_xy(loc, rng)
+        return PickSpec(
+            seed=-1,
+            agent=pick_agent(rng),
+            object=choices.pick_object(rng),
+            color=choices.pick_color(rng),
+            location=loc,
+            xy=(float(xy[0]), float(xy[1])),
+            yaw=float(rng.uniform(-YAW_RANGE, YAW_RANGE)),
+        )
+
+    def reset_internal(self, world, spec: PickSpec, rng: np.random.Generator) -> None:
+        world.place(spec.body, spec.xy, spec.yaw, spec.color)
+        self._rest_z = None
+
+    def expert(self, world, spec: PickSpec):
+        self._rest_z = float(world.pose(spec.body)[0][2])
+        return pick_expert.expert(world, spec)
+
+    def check_success(self, world, spec: PickSpec) -> tuple[bool, str]:
+        z = float(world.pose(spec.body)[0][2])
+        rise = z - (self._rest_z if self._rest_z is not None else z)
+        if rise < LIFTED:
+            return False, f"{spec.object.value} only {rise:.3f} m above its rest height"
+        if not world.holds(spec.agent, spec.body):
+            return False, f"{spec.object.value} is not between both fingers of the {spec.agent.value}"
+        if world.contacts(world.body(spec.body).geoms, np.array([world.table_geom])):
+            return False, f"{spec.object.value} still touches the table"
+        return True, "lifted and held"
+
+    def tags(self, world, spec: PickSpec) -> dict[str, str]:
+        return self._validated(
+            {"agent": spec.agent, "color": spec.color, "object": spec.object, "direction": spec.location}
+        )

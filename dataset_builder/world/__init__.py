@@ -1,0 +1,13 @@
+"""The simulated world: a robosuite scene compiled once and stepped with MuJoCo directly.
+
+Importing this package sets `MUJOCO_GL=egl` (offscreen rendering on a headless CPU machine; osmesa does
+not work here) unless the user chose a backend, and silences robosuite's import-time warnings about
+private macros and optional robot packages.
+"""
+
+import logging
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+logging.getLogger("robosuite_logs").addFilter(lambda r: r.levelno >= logging.ERROR)

@@ -1,0 +1,246 @@
+"""Object models of the thesis (Fig. 4.1), built from MuJoCo primitives with robosuite's generated objects.
+
+Every object is one rigid body with a free joint (the jar used for Twist adds a hinged lid; the saucepan's
+lid is its own free body). Containers are hollow (a floor plus a ring of boxes, the trick of robosuite's
+`HollowCylinderObject`) so that Pour can fill them with particles. Colors are not baked in: the world
+recolors an object's visual geoms at run time (`World.set_color`), so one compiled model serves every
+episode.
+
+Sizes respect the Robotiq85 gripper (opening 85 mm): every graspable body is at most 76 mm wide where it
+is grasped. Friction on graspable objects follows ../shared/notes/bimanual-experts.md: condim 4 with
+torsional friction, without which a two-pad grasp pivots freely.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from robosuite.models.objects import CompositeBodyObject, CompositeObject, CylinderObject
+from robosuite.utils.mjcf_utils import add_to_dict
+
+from dataset_builder.language.schema import Bowl, GraspObject
+
+NEUTRAL = (0.8, 0.8, 0.8, 1.0)
+GRASP_FRICTION = (1.5, 0.01, 1e-4)
+GRASP_CONDIM = 4
+
+
+@dataclass(frozen=True)
+class CupShape:
+    """Dimensions of a hollow, cylinder-like container (meters).
+
+    Attributes:
+        radius: Outer radius of the body.
+        height: Total height.
+        wall: Wall thickness.
+        floor: Floor thickness.
+        neck_radius: If set, a narrower neck of this outer radius sits on top (bottle).
+        neck_height: Height of that neck (part of `height`).
+        handle: Whether a C-shaped handle sticks out along +x (mug).
+    """
+
+    radius: float
+    height: float
+    wall: float = 0.007
+    floor: float = 0.01
+    neck_radius: float | None = None
+    neck_height: float = 0.0
+    handle: bool = False
+
+
+# The five graspable objects. Heights keep room for two grippers during Exchange (giver near the rim,
+# receiver below it).
+GRASP_SHAPES: dict[GraspObject, CupShape] = {
+    GraspObject.MUG: CupShape(radius=0.036, height=0.11, handle=True),
+    GraspObject.SODA_CAN: CupShape(radius=0.033, height=0.125, wall=0.006),
+    GraspObject.JAR: CupShape(radius=0.038, height=0.12, wall=0.008),
+    GraspObject.GLASS: CupShape(radius=0.031, height=0.13, wall=0.006),
+    GraspObject.BOTTLE: CupShape(radius=0.033, height=0.17, neck_radius=0.019, neck_height=0.05),
+}
+
+# Bowls: (half width or radius, height). Circular ones are rings, square ones four walls.
+BOWL_SHAPES: dict[Bowl, tuple[float, float]] = {
+    Bowl.BIG_CIRCULAR: (0.085, 0.05),
+    Bowl.SMALL_CIRCULAR: (0.065, 0.045),
+    Bowl.BIG_SQUARE: (0.08, 0.05),
+    Bowl.SMALL_SQUARE: (0.06, 0.045),
+}
+
+
+def _ring(d: dict, name: str, r_out: float, r_in: float, z: float, half_h: float, n: int, rgba) -> None:
+    """Appends `n` boxes approximating a cylindrical shell (radii r_in..r_out) centred at height z."""
+    half_w = r_out * np.sin(np.pi / n)  # tangential half width, so neighbouring boxes touch at r_out
+    half_t = (r_out - r_in) / 2.0
+    rc = r_in + half_t
+    for i in range(n):
+        a = 2.0 * np.pi * i / n
+        add_to_dict(
+            d,
+            geom_types="box",
+            geom_locations=(rc * np.cos(a), rc * np.sin(a), z),
+            geom_quats=(np.cos(a / 2), 0, 0, np.sin(a / 2)),
+            geom_sizes=(half_t, half_w, half_h),
+            geom_names=f"{name}{i}",
+            geom_rgbas=rgba,
+            geom_frictions=GRASP_FRICTION,
+            geom_condims=GRASP_CONDIM,
+        )
+
+
+def _box(d: dict, name: str, pos, size, rgba, quat=(1, 0, 0, 0)) -> None:
+    add_to_dict(
+        d,
+        geom_types="box",
+        geom_locations=tuple(pos),
+        geom_quats=quat,
+        geom_sizes=tuple(size),
+        geom_names=name,
+        geom_rgbas=rgba,
+        geom_frictions=GRASP_FRICTION,
+        geom_condims=GRASP_CONDIM,
+    )
+
+
+def _cylinder(d: dict, name: str, pos, radius: float, half_h: float, rgba) -> None:
+    add_to_dict(
+        d,
+        geom_types="cylinder",
+        geom_locations=tuple(pos),
+        geom_quats=(1, 0, 0, 0),
+        geom_sizes=(radius, half_h),
+        geom_names=name,
+        geom_rgbas=rgba,
+        geom_frictions=GRASP_FRICTION,
+        geom_condims=GRASP_CONDIM,
+    )
+
+
+def make_container(name: str, shape: CupShape, density: float = 400.0, n: int = 16) -> CompositeObject:
+    """Builds a hollow container (mug, can, jar, glass, bottle) centred on its bounding box.
+
+    Args:
+        name: Unique object name in the model.
+        shape: Its dimensions.
+        density: Material density (kg/m^3) of the walls.
+        n: Boxes per ring.
+
+    Returns:
+        A robosuite `CompositeObject` with one free joint.
+    """
+    d: dict = {}
+    h = shape.height
+    rgba = NEUTRAL
+    # A box floor: cylinder-box contacts let a wide thin cylinder sink into the table (robosuite notes).
+    side = shape.radius * np.cos(np.pi / 8)
+    _box(d, "floor", (0, 0, -h / 2 + shape.floor / 2), (side * 0.72, side * 0.72, shape.floor / 2), rgba)
+    _cylinder(d, "floorcap", (0, 0, -h / 2 + shape.floor / 2), shape.radius - shape.wall, shape.floor / 2, rgba)
+    body_h = h - shape.neck_height
+    _ring(d, "w", shape.radius, shape.radius - shape.wall, -h / 2 + body_h / 2, body_h / 2, n, rgba)
+    if shape.neck_radius is not None:
+        # shoulder: a flat annulus closing the body top down to the neck; then the neck tube.
+        z_sh = -h / 2 + body_h - 0.004
+        _ring(d, "sh", shape.radius - shape.wall, shape.neck_radius - 0.004, z_sh, 0.004, n, rgba)
+        z_neck = -h / 2 + body_h + shape.neck_height / 2
+        _ring(d, "n", shape.neck_radius, shape.neck_radius - 0.004, z_neck, shape.neck_height / 2, 12, rgba)
+    if shape.handle:
+        r = shape.radius
+        _box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)
+        _box(d, "h1", (r + 0.011, 0, 0.027), (0.012, 0.006, 0.005), rgba)
+        _box(d, "h2", (r + 0.011, 0, -0.027), (0.012, 0.006, 0.005), rgba)
+    half_x = shape.radius + (0.03 if shape.handle else 0.0)
+    return CompositeObject(
+        name=name,
+        total_size=(half_x, shape.radius, h / 2),
+        locations_relative_to_center=True,
+        density=density,
+        **d,
+    )
+
+
+def make_bowl(name: str, bowl: Bowl, density: float = 600.0) -> CompositeObject:
+    """Builds one of the four bowls (big/small x circular/square), open at the top."""
+    r, h = BOWL_SHAPES[bowl]
+    d: dict = {}
+    wall, floor = 0.006, 0.008
+    rgba = NEUTRAL
+    _box(d, "floor", (0, 0, -h / 2 + floor / 2), (r - wall * 0.5, r - wall * 0.5, floor / 2), rgba)
+    if bowl in (Bowl.BIG_CIRCULAR, Bowl.SMALL_CIRCULAR):
+        _ring(d, "w", r, r - wall, 0.0, h / 2, 24, rgba)
+    else:
+        for i, (x, y, sx, sy) in enumerate(
+            [(r - wall / 2, 0, wall / 2, r), (-r + wall / 2, 0, wall / 2, r), (0, r - wall / 2, r, wall / 2),
+             (0, -r + wall / 2, r, wall / 2)]
+        ):
+            _box(d, f"w{i}", (x, y, 0), (sx, sy, h / 2), rgba)
+    return CompositeObject(
+        name=name, total_size=(r, r, h / 2), locations_relative_to_center=True, density=density, **d
+    )
+
+
+def make_twist_jar(name: str) -> CompositeBodyObject:
+    """The jar of Twist: a solid body (fingertips tunnel through thin walls) and a lid on a z hinge.
+
+    The lid angle relative to the jar is the hinge's qpos (joint `<name>_lid_hinge` after robosuite's
+    naming), so success needs no pose arithmetic.
+    """
+    body = CylinderObject(
+        name="body", size=(0.032, 0.06), rgba=NEUTRAL, friction=GRASP_FRICTION, density=500, joints=None
+    )
+    lid = CylinderObject(
+        name="lid", size=(0.034, 0.01), rgba=NEUTRAL, friction=GRASP_FRICTION, density=400, joints=None
+    )
+    return CompositeBodyObject(
+        name=name,
+        objects=[body, lid],
+        object_locations=[(0, 0, 0), (0, 0, 0.07)],
+        body_joints={
+            lid.root_body: [
+                {"name": "lid_hinge", "type": "hinge", "axis": "0 0 1", "damping": "0.02", "frictionloss": "0.02"}
+            ]
+        },
+        total_size=(0.034, 0.034, 0.08),
+    )
+
+
+def make_saucepan(name: str) -> CompositeObject:
+    """A saucepan: a hollow ring with a floor and a long handle along -y."""
+    d: dict = {}
+    r, h = 0.075, 0.07
+    rgba = NEUTRAL
+    _box(d, "floor", (0, 0, -h / 2 + 0.005), (r * 0.9, r * 0.9, 0.005), rgba)
+    _ring(d, "w", r, r - 0.006, 0.0, h / 2, 24, rgba)
+    _box(d, "handle", (0, -(r + 0.06), h / 2 - 0.01), (0.012, 0.06, 0.006), rgba)
+    return CompositeObject(
+        name=name, total_size=(r, r, h / 2), locations_relative_to_center=True, density=800, **d
+    )
+
+
+def make_saucepan_lid(name: str) -> CompositeObject:
+    """The loose saucepan lid: a disk slightly wider than the pan plus a knob to grasp from the top."""
+    d: dict = {}
+    rgba = NEUTRAL
+    _cylinder(d, "disk", (0, 0, -0.015), 0.082, 0.005, rgba)
+    _cylinder(d, "knob", (0, 0, 0.005), 0.016, 0.015, rgba)
+    return CompositeObject(
+        name=name, total_size=(0.082, 0.082, 0.02), locations_relative_to_center=True, density=500, **d
+    )
+
+
+def make_particle(name: str, radius: float = 0.006) -> CompositeObject:
+    """One pourable particle (a small sphere; see the Pour notes on why not frictionless)."""
+    d: dict = {}
+    add_to_dict(
+        d,
+        geom_types="sphere",
+        geom_locations=(0, 0, 0),
+        geom_quats=(1, 0, 0, 0),
+        geom_sizes=(radius,),
+        geom_names="s",
+        geom_rgbas=(0.9, 0.85, 0.6, 1.0),
+        geom_frictions=(0.6, 0.005, 1e-4),
+        geom_condims=3,
+    )
+    return CompositeObject(
+        name=name, total_size=(radius, radius, radius), locations_relative_to_center=True, density=1100, **d
+    )

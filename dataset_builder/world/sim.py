@@ -1,0 +1,291 @@
+"""The fast path: robosuite builds the model, MuJoCo steps it with the arms as position servos.
+
+`World` owns one compiled `BimanualTable` model for the life of a process. A 20 Hz control step is one
+C call, `mj_step(m, d, nstep)`, with the 12 arm motors turned into joint position servos (gravity
+compensated) and the Robotiq fingers on their stock position actuators; robosuite's Python OSC runs at
+every substep and costs 3-5x more (../shared/notes/robosuite-1.5.1.md, "Speed").
+
+State and action are 14-vectors, left arm first (ARCHITECTURE.md): 6 joint angles + 1 normalized gripper
+opening (1 = fully open, 0 = fully closed) per arm. Determinism: nothing here draws random numbers; all
+randomness comes from the `numpy.random.Generator` an episode passes in, and `reset` restores the model
+to one recorded initial state, so the same seed gives a bitwise identical episode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+
+import dataset_builder.world  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+import mujoco
+import numpy as np
+
+from dataset_builder.language.schema import Agent, Color
+from dataset_builder.world.scene import FRONT_CAMERA, TABLE_TOP_Z, BimanualTable
+
+CONTROL_HZ = 20
+TIMESTEP = 0.002
+N_SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))
+GRIPPER_CLOSED_CTRL = 0.8  # Robotiq85 finger_joint range 0..0.8 (0 = open)
+# Joint servo gains (shoulder pan .. wrist 3); torque limits stay robosuite's (150 / 28 Nm).
+SERVO_KP = np.array([2500.0, 2500.0, 1800.0, 600.0, 600.0, 400.0])
+SERVO_KV = np.array([220.0, 220.0, 160.0, 45.0, 45.0, 30.0])
+JOINT_NAMES = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3", "gripper")
+STATE_NAMES = [f"{side}_{j}" for side in ("left", "right") for j in JOINT_NAMES]
+
+COLOR_RGBA: dict[Color, tuple[float, float, float, float]] = {
+    Color.RED: (0.85, 0.12, 0.10, 1.0),
+    Color.TURQUOISE: (0.15, 0.80, 0.78, 1.0),
+    Color.BLUE: (0.12, 0.25, 0.90, 1.0),
+    Color.GREEN: (0.15, 0.70, 0.18, 1.0),
+    Color.GRAY: (0.50, 0.50, 0.50, 1.0),
+    Color.ORANGE: (1.00, 0.55, 0.05, 1.0),
+}
+PARK_Z = -2.0  # parked objects float (gravity-compensated, collisions off) under the floor, out of view
+
+
+@dataclass
+class Arm:
+    """Indices of one UR5e + Robotiq85 in the compiled model."""
+
+    side: Agent
+    qpos: np.ndarray  # (6,) qpos addresses of the arm joints
+    dof: np.ndarray  # (6,) dof addresses of the arm joints
+    act: np.ndarray  # (6,) arm actuator ids
+    grip_act: np.ndarray  # (2,) finger actuator ids
+    finger_qpos: int  # qpos address of the driving finger joint
+    site: int  # grip site id (z = approach, x = closing direction)
+    geoms: np.ndarray  # every geom of arm + gripper
+    gripper_geoms: np.ndarray  # gripper geoms only
+    pad_geoms: dict[str, np.ndarray] = field(default_factory=dict)  # "left"/"right" finger geoms
+    lo: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    hi: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+
+@dataclass
+class Body:
+    """A movable object: its root body, free joint addresses and geoms."""
+
+    name: str
+    body: int
+    qpos: int  # address of the 7 free-joint qpos
+    dof: int  # address of the 6 free-joint dofs
+    geoms: np.ndarray
+    visual_geoms: np.ndarray
+    contype: np.ndarray
+    conaffinity: np.ndarray
+    half_height: float
+
+
+def _subtree_bodies(m: mujoco.MjModel, root: int) -> list[int]:
+    out = [root]
+    for b in range(root + 1, m.nbody):
+        if m.body_parentid[b] in out:
+            out.append(b)
+    return out
+
+
+class World:
+    """One process's simulator: the compiled scene, the arms, the objects, a renderer.
+
+    Args:
+        camera_size: Side of the square front-camera images (pixels).
+        lowpoly: Render decimated robot meshes (see `dataset_builder.world.lowpoly`).
+        n_particles: Particles compiled into the model for Pour.
+    """
+
+    def __init__(self, camera_size: int = 128, lowpoly: bool = True, n_particles: int | None = None):
+        kwargs = {} if n_particles is None else {"n_particles": n_particles}
+        self.env = BimanualTable(lowpoly=lowpoly, **kwargs)
+        self.m: mujoco.MjModel = self.env.sim.model._model
+        self.d: mujoco.MjData = self.env.sim.data._data
+        self.m.opt.timestep = TIMESTEP
+        self.m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        self.camera_size = camera_size
+        self.arms = {arm.side: arm for arm in self._make_arms()}
+        self.bodies = {name: self._make_body(name) for name in self.env.all_objects}
+        self.particles = [self._make_body(p.name) for p in self.env.particles]
+        self._to_servos()
+        self.table_geom = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_GEOM, "table_collision")
+        self.lid_hinge_qpos = int(self.m.jnt_qposadr[self._joint("twist_jar_lid_hinge")])
+        self.home_qpos = self.d.qpos.copy()
+        self.scratch = mujoco.MjData(self.m)  # IK and collision checks never touch the live state
+        self._renderer: mujoco.Renderer | None = None
+        self.reset()
+
+    # ----------------------------------------------------------------------------------------- build
+    def _joint(self, name: str) -> int:
+        j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if j < 0:
+            raise KeyError(f"joint {name!r} not in the model")
+        return j
+
+    def _make_arms(self) -> list[Arm]:
+        m = self.m
+        arms = []
+        for robot, side in zip(self.env.robots, (Agent.RIGHT, Agent.LEFT), strict=True):
+            qpos = np.array(robot._ref_joint_pos_indexes)
+            dof = np.array(robot._ref_joint_vel_indexes)
+            act = np.array(robot._ref_arm_joint_actuator_indexes)
+            gripper = robot.gripper["right"]
+            grip_act = np.array([m.actuator(a).id for a in gripper.actuators])
+            finger_qpos = int(m.jnt_qposadr[self._joint(gripper.joints[0])])
+            site = m.site(gripper.important_sites["grip_site"]).id
+            root = m.body(robot.robot_model.root_body).id
+            bodies = _subtree_bodies(m, root)
+            geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies])
+            gbody = m.body(gripper.root_body).id
+            gbodies = _subtree_bodies(m, gbody)
+            ggeoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in gbodies])
+            pads = {
+                s: np.array([m.geom(n).id for k in (f"{s}_finger", f"{s}_fingerpad") for n in gripper.important_geoms[k]])
+                for s in ("left", "right")
+            }
+            lo, hi = m.jnt_range[[m.dof_jntid[i] for i in dof]].T
+            arms.append(Arm(side, qpos, dof, act, grip_act, finger_qpos, site, geoms, ggeoms, pads, lo, hi))
+            m.body_gravcomp[bodies] = 1.0
+        return arms
+
+    def _make_body(self, name: str) -> Body:
+        m = self.m
+        obj = self.env.all_objects.get(name) or next(p for p in self.env.particles if p.name == name)
+        b = m.body(obj.root_body).id
+        bodies = _subtree_bodies(m, b)
+        geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies])
+        vis = np.array([g for g in geoms if m.geom_group[g] == 1])
+        jnt = m.body_jntadr[b]
+        return Body(name, b, int(m.jnt_qposadr[jnt]), int(m.jnt_dofadr[jnt]), geoms, vis,
+                    m.geom_contype[geoms].copy(), m.geom_conaffinity[geoms].copy(),
+                    float(abs(obj.bottom_offset[2])))
+
+    def _to_servos(self) -> None:
+        m = self.m
+        for arm in self.arms.values():
+            for a, kp, kv in zip(arm.act, SERVO_KP, SERVO_KV, strict=True):
+                m.actuator_forcelimited[a] = 1
+                m.actuator_forcerange[a] = m.actuator_ctrlrange[a]
+                m.actuator_ctrllimited[a] = 0
+                m.actuator_gaintype[a] = mujoco.mjtGain.mjGAIN_FIXED
+                m.actuator_gainprm[a, :3] = (kp, 0, 0)
+                m.actuator_biastype[a] = mujoco.mjtBias.mjBIAS_AFFINE
+                m.actuator_biasprm[a, :3] = (0, -kp, -kv)
+
+    # ----------------------------------------------------------------------------------------- episode
+    def reset(self) -> None:
+        """Restores the initial state: arms at home, grippers open, every object parked."""
+        mujoco.mj_resetData(self.m, self.d)
+        self.d.qpos[:] = self.home_qpos
+        for body in [*self.bodies.values(), *self.particles]:
+            self.park(body.name)
+        for arm in self.arms.values():
+            self.d.ctrl[arm.act] = self.d.qpos[arm.qpos]
+            self.d.ctrl[arm.grip_act] = 0.0
+        mujoco.mj_forward(self.m, self.d)
+
+    def body(self, name: str) -> Body:
+        """Returns an object (or particle) by model name."""
+        if name in self.bodies:
+            return self.bodies[name]
+        for p in self.particles:
+            if p.name == name:
+                return p
+        raise KeyError(f"no object {name!r}; objects are {sorted(self.bodies)}")
+
+    def park(self, name: str) -> None:
+        """Removes an object from the scene: collisions off, gravity compensated, below the floor."""
+        body = self.body(name)
+        idx = list(self.bodies).index(name) if name in self.bodies else len(self.bodies) + int(name[8:])
+        self.m.geom_contype[body.geoms] = 0
+        self.m.geom_conaffinity[body.geoms] = 0
+        self.m.body_gravcomp[body.body] = 1.0
+        self.d.qpos[body.qpos : body.qpos + 7] = (3.0 + 0.3 * idx, 0.0, PARK_Z, 1, 0, 0, 0)
+        self.d.qvel[body.dof : body.dof + 6] = 0.0
+
+    def place(self, name: str, pos, yaw: float = 0.0, color: Color | str | None = None, on_table: bool = True):
+        """Puts an object into the scene at `pos` (x, y[, z]) with heading `yaw` (rad).
+
+        With `on_table`, z is the table top plus the object's half height (its bottom rests on the table).
+        """
+        body = self.body(name)
+        self.m.geom_contype[body.geoms] = body.contype
+        self.m.geom_conaffinity[body.geoms] = body.conaffinity
+        self.m.body_gravcomp[body.body] = 0.0
+        z = TABLE_TOP_Z + body.half_height + 0.001 if on_table else pos[2]
+        quat = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        self.d.qpos[body.qpos : body.qpos + 7] = (pos[0], pos[1], z, *quat)
+        self.d.qvel[body.dof : body.dof + 6] = 0.0
+        if color is not None:
+            self.set_color(name, color)
+
+    def set_color(self, name: str, color: Color | str) -> None:
+        """Recolors an object's visual geoms (no recompilation needed)."""
+        self.m.geom_rgba[self.body(name).visual_geoms] = COLOR_RGBA[Color(color)]
+
+    # ----------------------------------------------------------------------------------------- stepping
+    def step(self, action: np.ndarray, n: int = 1) -> None:
+        """Runs `n` 20 Hz control steps towards a 14-d action (left arm first, gripper = opening 0..1)."""
+        for side, off in ((Agent.LEFT, 0), (Agent.RIGHT, 7)):
+            arm = self.arms[side]
+            self.d.ctrl[arm.act] = action[off : off + 6]
+            self.d.ctrl[arm.grip_act] = GRIPPER_CLOSED_CTRL * (1.0 - float(np.clip(action[off + 6], 0.0, 1.0)))
+        mujoco.mj_step(self.m, self.d, nstep=N_SUBSTEPS * n)
+
+    def state(self) -> np.ndarray:
+        """The 14-d observation: joint angles + gripper opening per arm, left arm first (float32)."""
+        out = np.empty(14, dtype=np.float32)
+        for side, off in ((Agent.LEFT, 0), (Agent.RIGHT, 7)):
+            arm = self.arms[side]
+            out[off : off + 6] = self.d.qpos[arm.qpos]
+            out[off + 6] = 1.0 - self.d.qpos[arm.finger_qpos] / GRIPPER_CLOSED_CTRL
+        return out
+
+    def arm_q(self, side: Agent) -> np.ndarray:
+        """Current joint angles (6,) of one arm."""
+        return self.d.qpos[self.arms[side].qpos].copy()
+
+    def site_pose(self, side: Agent) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and rotation matrix (3, 3) of an arm's grip site."""
+        s = self.arms[side].site
+        return self.d.site_xpos[s].copy(), self.d.site_xmat[s].reshape(3, 3).copy()
+
+    def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and rotation matrix (3, 3) of an object's root body."""
+        b = self.body(name).body
+        return self.d.xpos[b].copy(), self.d.xmat[b].reshape(3, 3).copy()
+
+    # ----------------------------------------------------------------------------------------- contacts
+    def contacts(self, geoms_a: np.ndarray, geoms_b: np.ndarray) -> int:
+        """Number of active contacts between two geom sets."""
+        a, b = set(geoms_a.tolist()), set(geoms_b.tolist())
+        n = 0
+        for i in range(self.d.ncon):
+            c = self.d.contact[i]
+            if (c.geom1 in a and c.geom2 in b) or (c.geom1 in b and c.geom2 in a):
+                n += 1
+        return n
+
+    def holds(self, side: Agent, name: str) -> bool:
+        """True if both fingers of `side` touch object `name` (a two-sided grasp)."""
+        arm, geoms = self.arms[side], self.body(name).geoms
+        return all(self.contacts(arm.pad_geoms[s], geoms) > 0 for s in ("left", "right"))
+
+    # ----------------------------------------------------------------------------------------- render
+    def render(self) -> np.ndarray:
+        """The front camera image, (H, W, 3) uint8."""
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.m, self.camera_size, self.camera_size)
+            self._opt = mujoco.MjvOption()
+            self._opt.geomgroup[0] = 0  # hide collision geoms (they render as coloured robots)
+            self._opt.sitegroup[:] = 0
+        r = self._renderer
+        r.update_scene(self.d, camera=FRONT_CAMERA, scene_option=self._opt)
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        return r.render().copy()
+
+    def close(self) -> None:
+        """Frees the renderer's GL context."""
+        if self._renderer is not None:
+            with contextlib.suppress(Exception):
+                self._renderer.close()
+            self._renderer = None

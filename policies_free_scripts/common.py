@@ -1,0 +1,103 @@
+"""Motion primitives shared by the scripted experts (no learning, no torch).
+
+An expert is a generator: it yields one 14-d action (joint-position targets + gripper openings, left arm
+first) per 20 Hz control step, and may read the simulator between yields to re-plan on measured poses
+(../shared/notes/bimanual-experts.md: "all targets use the measured object pose"). Segments move in joint
+space with a smoothstep over 80% of their steps and hold for the rest.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from dataset_builder.language.schema import Agent
+from dataset_builder.world.ik import ArmIK, grip_rotation
+
+Actions = Iterator[np.ndarray]
+OPEN, CLOSED = 1.0, 0.0
+OFFSET = {Agent.LEFT: 0, Agent.RIGHT: 7}
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+class PlanningError(RuntimeError):
+    """The expert found no reachable, collision-free motion; the episode is reported as failed."""
+
+
+def other(side: Agent) -> Agent:
+    """The other robot."""
+    return Agent.RIGHT if side is Agent.LEFT else Agent.LEFT
+
+
+def closing_dir(yaw: float) -> np.ndarray:
+    """Finger closing direction for a top-down grasp of an object with heading `yaw`.
+
+    Fingers close across the object's local y axis (a mug's handle points along local +x), wrapped to
+    within +-90 degrees of world y so the wrist never turns more than a quarter turn.
+    """
+    a = (yaw + np.pi / 2) % np.pi  # closing along local y = yaw + 90 deg; symmetric under +-180 deg
+    if a > np.pi / 2 + 1e-9:
+        a -= np.pi
+    # a is now in (-pi/2, pi/2] measured from world x; prefer directions near world y (a = +-pi/2)
+    return np.array([np.cos(a), np.sin(a), 0.0])
+
+
+class Motion:
+    """Joint-space motion for both arms of a `World`, keeping the current targets."""
+
+    def __init__(self, world):
+        self.w = world
+        self.ik = {side: ArmIK(world, side) for side in Agent}
+        self.q = {side: world.arm_q(side) for side in Agent}
+        self.home = {side: self.q[side].copy() for side in Agent}
+        self.g = {side: OPEN for side in Agent}
+
+    def action(self) -> np.ndarray:
+        """The current 14-d target."""
+        a = np.empty(14, dtype=np.float32)
+        for side, off in OFFSET.items():
+            a[off : off + 6] = self.q[side]
+            a[off + 6] = self.g[side]
+        return a
+
+    def solve(self, side: Agent, pos, R, best: bool = False, ignore=None) -> np.ndarray:
+        """IK from the current target of `side`; raises PlanningError when unreachable."""
+        ik = self.ik[side]
+        r = ik.solve_best(pos, R, self.q[side], ignore=ignore) if best else ik.solve(pos, R, self.q[side])
+        if not r.ok:
+            raise PlanningError(f"{side.value}: no IK solution for {np.round(pos, 3).tolist()} (err {r.pos_err:.3f} m)")
+        return r.q
+
+    def move(self, goals: dict[Agent, np.ndarray], steps: int, grips: dict[Agent, float] | None = None) -> Actions:
+        """Moves the arms in `goals` to their joint targets over `steps` control steps."""
+        start = {side: self.q[side].copy() for side in goals}
+        n_move = max(1, int(round(0.8 * steps)))
+        for t in range(steps):
+            s = min(1.0, (t + 1) / n_move)
+            s = s * s * (3 - 2 * s)  # smoothstep
+            for side, goal in goals.items():
+                self.q[side] = start[side] + s * (np.asarray(goal) - start[side])
+            if grips:
+                self.g.update(grips)
+            yield self.action()
+
+    def grip(self, side: Agent, opening: float, steps: int) -> Actions:
+        """Sets a gripper's opening and waits `steps` steps for the fingers."""
+        self.g[side] = opening
+        for _ in range(steps):
+            yield self.action()
+
+    def hold(self, steps: int) -> Actions:
+        """Keeps every target for `steps` steps."""
+        for _ in range(steps):
+            yield self.action()
+
+    def to_pose(self, side: Agent, pos, R, steps: int, best: bool = False, ignore=None) -> Actions:
+        """Moves one arm's grip site to a Cartesian pose (IK once, then a joint-space segment)."""
+        q = self.solve(side, pos, R, best=best, ignore=ignore)
+        yield from self.move({side: q}, steps)
+
+    def top_down(self, yaw: float) -> np.ndarray:
+        """Grip rotation pointing down, fingers closing across an object of heading `yaw`."""
+        return grip_rotation(DOWN, closing_dir(yaw))

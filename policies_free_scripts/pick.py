@@ -1,0 +1,42 @@
+"""Pick: the named robot grasps the named object top-down from its table location and lifts it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dataset_builder.world.objects import GRASP_SHAPES
+from policies_free_scripts.common import CLOSED, Actions, Motion
+
+# How far below an object's top the grip site goes (bottle: below the neck, on the body).
+GRASP_DEPTH = {"bottle": 0.065}
+DEFAULT_DEPTH = 0.03
+LIFT = 0.20
+
+
+def grasp_height(kind: str) -> tuple[float, float]:
+    """(object height, grip-site depth below its top) for a graspable kind (e.g. "soda can")."""
+    from dataset_builder.language.schema import GraspObject
+
+    return GRASP_SHAPES[GraspObject(kind)].height, GRASP_DEPTH.get(kind, DEFAULT_DEPTH)
+
+
+def grasp_and_lift(mo: Motion, side, name: str, kind: str, lift: float = LIFT) -> Actions:
+    """Top-down grasp of object `name` (kind `kind`) by arm `side`, then a straight lift of `lift` m."""
+    pos, R_obj = mo.w.pose(name)
+    yaw = float(np.arctan2(R_obj[1, 0], R_obj[0, 0]))
+    height, depth = grasp_height(kind)
+    top = pos[2] + height / 2
+    R = mo.top_down(yaw)
+    above = np.array([pos[0], pos[1], top + 0.10])
+    yield from mo.to_pose(side, above, R, 40)
+    yield from mo.to_pose(side, [pos[0], pos[1], top - depth], R, 25)
+    yield from mo.grip(side, CLOSED, 15)
+    yield from mo.to_pose(side, [pos[0], pos[1], top - depth + lift], R, 30)
+
+
+def expert(world, spec) -> Actions:
+    """Scripted Pick for a `dataset_builder.tasks.pick.PickSpec`."""
+    mo = Motion(world)
+    yield from mo.hold(3)
+    yield from grasp_and_lift(mo, spec.agent, spec.body, spec.object)
+    yield from mo.hold(10)
