@@ -8,8 +8,8 @@ from dataset_builder.world.objects import GRASP_SHAPES
 from policies_free_scripts.common import CLOSED, Actions, Motion
 
 # How far below an object's top the grip site goes (bottle: below the neck, on the body).
-GRASP_DEPTH = {"bottle": 0.065}
-DEFAULT_DEPTH = 0.03
+GRASP_DEPTH: dict[str, float] = {}  # the bottle is held by its neck like the rest: by the top 3 cm
+DEFAULT_DEPTH = 0.025
 LIFT = 0.20
 
 
@@ -20,11 +20,15 @@ def grasp_height(kind: str) -> tuple[float, float]:
     return GRASP_SHAPES[GraspObject(kind)].height, GRASP_DEPTH.get(kind, DEFAULT_DEPTH)
 
 
-def grasp_and_lift(mo: Motion, side, name: str, kind: str, lift: float = LIFT) -> Actions:
-    """Top-down grasp of object `name` (kind `kind`) by arm `side`, then a straight lift of `lift` m."""
+def grasp_and_lift(mo: Motion, side, name: str, kind: str, lift: float = LIFT, depth: float | None = None) -> Actions:
+    """Top-down grasp of object `name` (kind `kind`) by arm `side`, then a straight lift of `lift` m.
+
+    `depth` (how far below the top the grip site goes) defaults to the kind's pick depth.
+    """
     pos, R_obj = mo.w.pose(name)
     yaw = float(np.arctan2(R_obj[1, 0], R_obj[0, 0]))
-    height, depth = grasp_height(kind)
+    height, default_depth = grasp_height(kind)
+    depth = default_depth if depth is None else depth
     top = pos[2] + height / 2
     R = mo.top_down(yaw)
     above = np.array([pos[0], pos[1], top + 0.10])

@@ -56,7 +56,7 @@ GRASP_SHAPES: dict[GraspObject, CupShape] = {
     GraspObject.SODA_CAN: CupShape(radius=0.033, height=0.125, wall=0.006),
     GraspObject.JAR: CupShape(radius=0.038, height=0.12, wall=0.008),
     GraspObject.GLASS: CupShape(radius=0.031, height=0.13, wall=0.006),
-    GraspObject.BOTTLE: CupShape(radius=0.033, height=0.17, neck_radius=0.019, neck_height=0.05),
+    GraspObject.BOTTLE: CupShape(radius=0.033, height=0.17, neck_radius=0.019, neck_height=0.045),
 }
 
 # Bowls: (half width or radius, height). Circular ones are rings, square ones four walls.
@@ -142,7 +142,7 @@ def make_container(name: str, shape: CupShape, density: float = 400.0, n: int = 
         z_sh = -h / 2 + body_h - 0.004
         _ring(d, "sh", shape.radius - shape.wall, shape.neck_radius - 0.004, z_sh, 0.004, n, rgba)
         z_neck = -h / 2 + body_h + shape.neck_height / 2
-        _ring(d, "n", shape.neck_radius, shape.neck_radius - 0.004, z_neck, shape.neck_height / 2, 12, rgba)
+        _ring(d, "n", shape.neck_radius, 0.008, z_neck, shape.neck_height / 2, 12, rgba)  # thick: no fingertip fits in
     if shape.handle:
         r = shape.radius
         _box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)

@@ -1,0 +1,323 @@
+"""Template engine: one English sentence per tag set, in several structures and with synonyms (thesis 4.1).
+
+A structure is a format string whose `{slots}` are filled from the tag set through the word tables of
+`lexicon.py`; every other word is literal. `Captions.canonical` is structure 0 with the first option of
+every slot, so it depends only on the tags; the paraphrases draw structures and options from
+`random.Random(seed)`. Example (Pour, canonical):
+
+    The left robot partially poured the red mug into the small orange circular bowl at the left of the table.
+
+Every structure names each tag of its task exactly once, except the Exchange structures that name only the
+receiver: with two robots, the giver is the other one. `inverse.parse` recovers the tags of every sentence
+produced here (tests/language/test_roundtrip.py checks every tag set, structure and synonym).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import random
+import re
+import string
+from collections.abc import Iterator, Mapping
+
+from .lexicon import (
+    ACTION_VERBS,
+    AGENT_NOUNS,
+    AGENT_SIDES,
+    BOWL_NOUN,
+    BOWL_SHAPES,
+    BOWL_SIZES,
+    COLOR_TERMS,
+    DETERMINERS,
+    LOCATION_TERMS,
+    OBJECT_TERMS,
+    PLACE_VERBS,
+    QUANTITY_TERMS,
+    RECEIVE_VERBS,
+    SAUCEPAN_FRAMES,
+    TABLE_FRAMES,
+    bowl_parts,
+)
+from .schema import TASK_TAGS, Task, tag_values
+from .tagsets import all_tag_sets, check_tags
+
+N_PARAPHRASES = 4
+"""Paraphrases per tag set besides the canonical sentence (the thesis annotates 4 sentences per demo)."""
+
+# Slots: {agent}/{agent1}/{agent2} robot phrases (agent1 gives, agent2 receives), {verb} active and
+# {verb_pass} passive form of the task's action, {receive} an Exchange verb whose subject receives, {det}
+# determiner, {color}/{object} (Pick, Exchange, Twist, Open) and {color1}/{object1} (Pour) the object,
+# {bowl} "size color2 shape bowl", {loc} table location phrase, {dir} place relative to the saucepan,
+# {place} placing verb, {quantity} adverb. Structures are lower case; rendering capitalizes.
+STRUCTURES: dict[str, tuple[str, ...]] = {
+    Task.PICK.value: (
+        "the {agent} {verb} {det} {color} {object} from {loc}.",
+        "{det} {color} {object} was {verb_pass} by the {agent} from {loc}.",
+        "from {loc}, the {agent} {verb} {det} {color} {object}.",
+        "{det} {color} {object} at {loc} was {verb_pass} by the {agent}.",
+        "it was the {agent} that {verb} {det} {color} {object} from {loc}.",
+    ),
+    Task.EXCHANGE.value: (
+        "the {agent1} {verb} {det} {color} {object} to the {agent2}.",
+        "{det} {color} {object} was {verb_pass} to the {agent2} by the {agent1}.",
+        "{det} {color} {object} was {verb_pass} to the {agent2}.",
+        "the {agent2} {receive} {det} {color} {object} from the {agent1}.",
+        "{det} {color} {object} was {verb_pass} by the {agent1} to the {agent2}.",
+        "it was the {agent1} that {verb} {det} {color} {object} to the {agent2}.",
+    ),
+    Task.TWIST.value: (
+        "the {agent} {verb} {det} {object}.",
+        "{det} {object} was {verb_pass} by the {agent}.",
+        "it was the {agent} that {verb} {det} {object}.",
+    ),
+    Task.OPEN.value: (
+        "the {agent} {verb} {det} {object} and {place} it {dir}.",
+        "{det} {object} was {verb_pass} by the {agent} and {place} {dir}.",
+        "it was the {agent} that {verb} {det} {object} and {place} it {dir}.",
+    ),
+    Task.POUR.value: (
+        "the {agent} {quantity} {verb} {det} {color1} {object1} into the {bowl} at {loc}.",
+        "{det} {color1} {object1} was {quantity} {verb_pass} by the {agent} into the {bowl} at {loc}.",
+        "the {agent} {verb} {det} {color1} {object1} {quantity} into the {bowl} at {loc}.",
+        "into the {bowl} at {loc}, the {agent} {quantity} {verb} {det} {color1} {object1}.",
+        "it was the {agent} that {quantity} {verb} {det} {color1} {object1} into the {bowl} at {loc}.",
+    ),
+}
+
+_A_BEFORE_VOWEL = re.compile(r"\ba (?=[aeiou])")
+_MAX_ATTEMPTS = 200
+
+
+@dataclasses.dataclass(frozen=True)
+class Captions:
+    """The sentences describing one tag set.
+
+    Attributes:
+        canonical: Structure 0 with the first synonym of every slot; a function of the tags only.
+        paraphrases: `N_PARAPHRASES` sentences, pairwise distinct and distinct from `canonical`,
+            deterministic for (tags, seed).
+    """
+
+    canonical: str
+    paraphrases: list[str]
+
+    @property
+    def sentences(self) -> list[str]:
+        """The canonical sentence followed by the paraphrases."""
+        return [self.canonical, *self.paraphrases]
+
+
+def structures(task: str) -> tuple[str, ...]:
+    """Returns the sentence structures (format strings) of a task; index 0 is the canonical one.
+
+    Args:
+        task: A `Task` value.
+
+    Raises:
+        ValueError: If `task` is not a `Task` value.
+    """
+    return STRUCTURES[Task(task).value]
+
+
+@functools.cache
+def slots(structure: str) -> tuple[str, ...]:
+    """Returns the slot names of a structure, in order of appearance (each appears once)."""
+    return tuple(name for _, name, _, _ in string.Formatter().parse(structure) if name)
+
+
+# Slot -> the tag whose value it renders (the bowl reads two tags; the other slots depend on the task only).
+_SLOT_TAG: dict[str, str] = {
+    "agent": "agent",
+    "agent1": "agent1",
+    "agent2": "agent2",
+    "color": "color",
+    "color1": "color1",
+    "object": "object",
+    "object1": "object1",
+    "loc": "direction",
+    "dir": "direction",
+    "quantity": "quantity",
+}
+
+
+def slot_options(tags: Mapping[str, str], slot: str) -> tuple[str, ...]:
+    """Returns the phrases that may fill `slot` for a tag set, the canonical one first.
+
+    Args:
+        tags: A valid tag set (not re-checked here).
+        slot: A slot name used by the task's structures.
+
+    Returns:
+        The options, as lower-case phrases.
+
+    Raises:
+        KeyError: If the slot is unknown or reads a tag the task does not have.
+    """
+    if slot == "bowl":
+        key: str | tuple[str, str] | None = (tags["object2"], tags["color2"])
+    else:
+        key = tags[_SLOT_TAG[slot]] if slot in _SLOT_TAG else None
+    return _options(tags["task"], slot, key)
+
+
+@functools.cache
+def _options(task: str, slot: str, key: str | tuple[str, str] | None) -> tuple[str, ...]:
+    match slot:
+        case "agent" | "agent1" | "agent2":
+            return tuple(f"{AGENT_SIDES[key]} {noun}" for noun in AGENT_NOUNS)
+        case "verb":
+            return tuple(active for active, _ in ACTION_VERBS[task])
+        case "verb_pass":
+            return tuple(passive for _, passive in ACTION_VERBS[task])
+        case "receive":
+            return RECEIVE_VERBS
+        case "det":
+            return DETERMINERS
+        case "color" | "color1":
+            return COLOR_TERMS[key]
+        case "object" | "object1":
+            return OBJECT_TERMS[key]
+        case "bowl":
+            bowl, color = key
+            size, shape = bowl_parts(bowl)
+            return tuple(
+                f"{s} {c} {sh} {BOWL_NOUN}"
+                for s in BOWL_SIZES[size]
+                for c in COLOR_TERMS[color]
+                for sh in BOWL_SHAPES[shape]
+            )
+        case "loc":
+            return tuple(frame.format(term) for term in LOCATION_TERMS[key] for frame in TABLE_FRAMES[key])
+        case "dir":
+            return tuple(frame.format(term) for frame in SAUCEPAN_FRAMES for term in LOCATION_TERMS[key])
+        case "place":
+            return PLACE_VERBS
+        case "quantity":
+            return QUANTITY_TERMS[key]
+    raise KeyError(f"unknown slot {slot!r}")
+
+
+def _finish(text: str) -> str:
+    text = _A_BEFORE_VOWEL.sub("an ", text)
+    return text[0].upper() + text[1:]
+
+
+def _render(tags: Mapping[str, str], structure: str, choices: Mapping[str, int]) -> str:
+    filled = {slot: slot_options(tags, slot)[choices.get(slot, 0)] for slot in slots(structure)}
+    return _finish(structure.format(**filled))
+
+
+def render(tags: Mapping[str, str], structure: int = 0, choices: Mapping[str, int] | None = None) -> str:
+    """Renders one sentence of a tag set.
+
+    Args:
+        tags: A valid tag set.
+        structure: Index into `structures(tags["task"])`.
+        choices: Slot name -> index into `slot_options(tags, slot)`; missing slots take option 0.
+
+    Returns:
+        The sentence, capitalized and ending with a period.
+
+    Raises:
+        ValueError: If the tags are invalid (see `check_tags`).
+        IndexError: If `structure` or a choice is out of range.
+    """
+    tags = check_tags(tags)
+    return _render(tags, structures(tags["task"])[structure], choices or {})
+
+
+def variants(tags: Mapping[str, str], structure: int) -> Iterator[str]:
+    """Yields every sentence of one structure: the product of all slot options.
+
+    Args:
+        tags: A valid tag set.
+        structure: Index into `structures(tags["task"])`.
+
+    Yields:
+        Sentences, the canonical choice first.
+
+    Raises:
+        ValueError: If the tags are invalid.
+    """
+    tags = check_tags(tags)
+    template = structures(tags["task"])[structure]
+    names = slots(template)
+    ranges = [range(len(slot_options(tags, name))) for name in names]
+    for combo in itertools.product(*ranges):
+        yield _render(tags, template, dict(zip(names, combo, strict=True)))
+
+
+def generate(tags: Mapping[str, str], seed: int) -> Captions:
+    """Generates the canonical sentence and `N_PARAPHRASES` paraphrases of a tag set.
+
+    Args:
+        tags: A tag set, e.g. `{"task": "twist", "action": "twist", "agent": "right robot",
+            "object": "jar lid"}`.
+        seed: Seed of the `random.Random` that picks the paraphrases' structures and synonyms.
+
+    Returns:
+        The captions; the paraphrases use the task's structures in a seed-dependent order.
+
+    Raises:
+        ValueError: Naming the bad tag or value if the tag set is invalid.
+    """
+    tags = check_tags(tags)
+    templates = STRUCTURES[tags["task"]]
+    canonical = _render(tags, templates[0], {})
+    rng = random.Random(seed)
+    order = rng.sample(range(len(templates)), len(templates))
+    seen = {canonical}
+    paraphrases: list[str] = []
+    for _ in range(_MAX_ATTEMPTS):
+        if len(paraphrases) == N_PARAPHRASES:
+            break
+        template = templates[order[len(paraphrases) % len(order)]]
+        choices = {slot: rng.randrange(len(slot_options(tags, slot))) for slot in slots(template)}
+        sentence = _render(tags, template, choices)
+        if sentence not in seen:
+            seen.add(sentence)
+            paraphrases.append(sentence)
+    if len(paraphrases) < N_PARAPHRASES:
+        # Practically unreachable (every task has > 100 sentences per tag set); keeps the contract exact.
+        rest = sorted({s for i in range(len(templates)) for s in variants(tags, i)} - seen)
+        rng.shuffle(rest)
+        paraphrases.extend(rest[: N_PARAPHRASES - len(paraphrases)])
+    if len(paraphrases) < N_PARAPHRASES:
+        raise RuntimeError(f"tag set {tags} has fewer than {N_PARAPHRASES + 1} distinct sentences")
+    return Captions(canonical=canonical, paraphrases=paraphrases)
+
+
+def _one_tag_changes(task: str) -> Iterator[dict[str, str]]:
+    """A base tag set and every set that differs from it in one tag: together they reach every option.
+
+    Each slot phrase is built from independent per-tag word lists, so the union of the words over these
+    sets equals the union over all tag sets (an Exchange with equal robots is fine here: options only).
+    """
+    base = next(all_tag_sets(task))
+    yield base
+    for tag in TASK_TAGS[Task(task)]:
+        for value in tag_values(task, tag):
+            yield {**base, tag.value: value}
+
+
+@functools.cache
+def _vocabulary() -> frozenset[str]:
+    words: set[str] = set()
+    for task, templates in STRUCTURES.items():
+        names = {name for template in templates for name in slots(template)}
+        for template in templates:
+            words.update(re.findall(r"[a-z]+", re.sub(r"\{\w+\}", " ", template)))
+        for tags in _one_tag_changes(task):
+            for name in names:
+                for phrase in slot_options(tags, name):
+                    words.update(phrase.split())
+                    if name != "det" and phrase[0] in "aeiou" and "a" in DETERMINERS:
+                        words.add("an")  # "a" + vowel is rendered "an" (_finish)
+    return frozenset(words)
+
+
+def vocabulary() -> set[str]:
+    """Returns every word (lower case) that some sentence of some structure can contain."""
+    return set(_vocabulary())

@@ -1,0 +1,231 @@
+"""Configuration of the thesis captioner (Chapter 3): images + joint trace -> one English sentence."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
+from robodesc.models.base import ModelConfig
+
+
+class Modality(StrEnum):
+    """Which inputs the captioner attends to."""
+
+    BOTH = "both"
+    CONTROL = "control"
+    IMAGE = "image"
+
+
+class Backbone(StrEnum):
+    """Where the image region features come from."""
+
+    # Frozen ImageNet EfficientNet-Lite0 at 160 px; the loader supplies cached BATCH_REGIONS.
+    EFFICIENTNET_LITE0 = "efficientnet_lite0"
+    # SmallCNN trained end to end from BATCH_IMAGES.
+    CNN = "cnn"
+
+
+# Feature width of the frozen backbone's regions (EfficientNet-Lite0 head conv).
+EFFICIENTNET_LITE0_DIM = 1280
+
+
+@ModelConfig.register_subclass("captioner")
+@dataclass
+class CaptionerConfig(ModelConfig):
+    """Configuration of ``CaptionerModel``.
+
+    Defaults are the CPU preset (hidden 256, 64 joint steps); ``CaptionerConfig.preset("thesis")`` gives the
+    thesis sizes (hidden 1024, 270 joint steps). The data this config needs is stated by ``input_keys``,
+    ``n_joint_steps``, ``n_regions``, ``feature_dim``, ``image_size`` and ``max_len``.
+
+    Attributes:
+        modality: "both" (images and joints, thesis model), "control" (joints only: no image attention, no
+            backbone) or "image" (images only: no joint encoder; the decoder's initial state is a linear map
+            of the mean image embedding, as in Show, Attend and Tell's ``init_h``).
+        backbone: "efficientnet_lite0" (frozen, consumes ``BATCH_REGIONS``) or "cnn" (``SmallCNN`` trained
+            end to end, consumes ``BATCH_IMAGES``). Ignored when ``modality == "control"``.
+        hidden: Width H of the image embedding, joint GRU, attention and decoder GRU (thesis 1024).
+        embed_dim: Word embedding size (thesis 256).
+        n_joint_steps: Length T the joint trace is resampled to (thesis pads to 270).
+        joint_dim: Values per joint step (2 x (6 joints + gripper) = 14).
+        n_images: Images per example (start and end frame).
+        region_grid: Regions per image are ``region_grid**2`` (5 -> 25, thesis). For EfficientNet-Lite0 this
+            means 32 * 5 = 160 px input; for the CNN it is the adaptive pooling size.
+        image_size: Side of ``BATCH_IMAGES`` frames for the CNN backbone.
+        cnn_channels: Output channels of the CNN's stride-2 conv blocks.
+        vocab_size: Number of tokens, specials included (must equal ``len(vocab)``).
+        max_len: Tokens per caption *including* ``<sos>`` and ``<eos>`` (thesis 27); ``BATCH_TOKENS`` is
+            (B, max_len) and generation stops after ``max_len - 1`` generated tokens.
+        beam_size: Default beam width for ``strategy="beam"`` (thesis 5).
+        dropout: Dropout on the image/joint embeddings, word embeddings and decoder output. The thesis does
+            not state a value; it must be > 0 for the stochastic forward pass to mean anything.
+    """
+
+    # "both" | "control" | "image"
+    modality: Modality = Modality.BOTH
+    # "efficientnet_lite0" (frozen, cached regions) | "cnn" (from scratch, raw images)
+    backbone: Backbone = Backbone.EFFICIENTNET_LITE0
+    # Width of every recurrent/attention layer (thesis 1024; 256 trains ~10x faster on CPU).
+    hidden: int = 256
+    # Word embedding size (thesis 256).
+    embed_dim: int = 256
+    # Joint trace length after resampling (thesis 270; 64 keeps the joint GRU cheap on CPU).
+    n_joint_steps: int = 64
+    # Values per joint step: 6 arm joints + 1 gripper, two arms.
+    joint_dim: int = 14
+    # Images per example: start and end frame.
+    n_images: int = 2
+    # Regions per image = region_grid**2 (5x5 = 25 as in the thesis).
+    region_grid: int = 5
+    # Frame side for the CNN backbone (BATCH_IMAGES).
+    image_size: int = 128
+    # Channels of the CNN's stride-2 conv blocks.
+    cnn_channels: tuple[int, ...] = field(default=(32, 64, 128, 256))
+    # Vocabulary size including the 4 special tokens.
+    vocab_size: int = 128
+    # Tokens per caption including <sos> and <eos> (thesis 27).
+    max_len: int = 27
+    # Default beam width (thesis 5).
+    beam_size: int = 5
+    # Dropout probability (also used, switched on, by the stochastic forward pass).
+    dropout: float = 0.2
+
+    def __post_init__(self) -> None:
+        try:
+            self.modality = Modality(self.modality)
+        except ValueError:
+            raise ValueError(
+                f"`modality` must be one of {[m.value for m in Modality]}. Got {self.modality!r}."
+            ) from None
+        try:
+            self.backbone = Backbone(self.backbone)
+        except ValueError:
+            raise ValueError(
+                f"`backbone` must be one of {[b.value for b in Backbone]}. Got {self.backbone!r}."
+            ) from None
+        self.cnn_channels = tuple(self.cnn_channels)  # JSON gives a list back
+        for name in (
+            "hidden",
+            "embed_dim",
+            "n_joint_steps",
+            "joint_dim",
+            "n_images",
+            "region_grid",
+            "beam_size",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"`{name}` must be a positive integer. Got {value!r}.")
+        if not self.cnn_channels or any(
+            isinstance(c, bool) or not isinstance(c, int) or c < 1 for c in self.cnn_channels
+        ):
+            raise ValueError(
+                f"`cnn_channels` must be a non-empty tuple of positive integers. Got {self.cnn_channels!r}."
+            )
+        min_side = 2 ** len(self.cnn_channels)
+        if not isinstance(self.image_size, int) or self.image_size < min_side:
+            raise ValueError(
+                f"`image_size` must be an integer >= {min_side} for {len(self.cnn_channels)} stride-2 convs. "
+                f"Got {self.image_size!r}."
+            )
+        if not isinstance(self.vocab_size, int) or self.vocab_size < 5:
+            raise ValueError(
+                f"`vocab_size` must be an integer >= 5 (4 special tokens + 1 word). Got {self.vocab_size!r}."
+            )
+        if not isinstance(self.max_len, int) or self.max_len < 3:
+            raise ValueError(
+                f"`max_len` must be an integer >= 3 (<sos>, one word, <eos>). Got {self.max_len!r}."
+            )
+        if (
+            isinstance(self.dropout, bool)
+            or not isinstance(self.dropout, int | float)
+            or not 0.0 <= self.dropout < 1.0
+        ):
+            raise ValueError(f"`dropout` must be a float in [0, 1). Got {self.dropout!r}.")
+        self.dropout = float(self.dropout)
+
+    @classmethod
+    def preset(cls, name: str, **overrides: object) -> CaptionerConfig:
+        """Build a named preset, optionally overriding fields.
+
+        Args:
+            name: "cpu" (the defaults: hidden 256, 64 joint steps) or "thesis" (hidden 1024, 270 steps).
+            **overrides: Field values to change.
+
+        Returns:
+            The config.
+
+        Raises:
+            ValueError: If ``name`` is not a preset.
+        """
+        if name not in PRESETS:
+            raise ValueError(f"`name` must be one of {sorted(PRESETS)}. Got {name!r}.")
+        return dataclasses.replace(cls(**PRESETS[name]), **overrides)
+
+    # --------------------------------------------------------------------------------- data needs
+    @property
+    def uses_images(self) -> bool:
+        """Whether the model attends to image regions."""
+        return self.modality in (Modality.BOTH, Modality.IMAGE)
+
+    @property
+    def uses_joints(self) -> bool:
+        """Whether the model encodes the joint trace."""
+        return self.modality in (Modality.BOTH, Modality.CONTROL)
+
+    @property
+    def needs_regions(self) -> bool:
+        """Whether batches must carry cached ``BATCH_REGIONS`` (frozen backbone)."""
+        return self.uses_images and self.backbone == Backbone.EFFICIENTNET_LITE0
+
+    @property
+    def needs_images(self) -> bool:
+        """Whether batches must carry raw ``BATCH_IMAGES`` frames (CNN backbone)."""
+        return self.uses_images and self.backbone == Backbone.CNN
+
+    @property
+    def regions_per_image(self) -> int:
+        """Regions per image (25 by default)."""
+        return self.region_grid**2
+
+    @property
+    def n_regions(self) -> int:
+        """R, regions per example: start-image regions then end-image regions (50 by default)."""
+        return self.n_images * self.regions_per_image
+
+    @property
+    def feature_dim(self) -> int:
+        """F, width of one region feature: 1280 for EfficientNet-Lite0, the last CNN width otherwise."""
+        return (
+            EFFICIENTNET_LITE0_DIM if self.backbone == Backbone.EFFICIENTNET_LITE0 else self.cnn_channels[-1]
+        )
+
+    @property
+    def efficientnet_image_size(self) -> int:
+        """Input side the frozen backbone must be run at to give ``region_grid`` x ``region_grid`` regions."""
+        return 32 * self.region_grid
+
+    @property
+    def input_keys(self) -> tuple[str, ...]:
+        """Batch keys the model reads for inference (``BATCH_TOKENS`` is added for training)."""
+        keys = []
+        if self.needs_regions:
+            keys.append(BATCH_REGIONS)
+        if self.needs_images:
+            keys.append(BATCH_IMAGES)
+        if self.uses_joints:
+            keys.append(BATCH_JOINTS)
+        return tuple(keys)
+
+    @property
+    def train_keys(self) -> tuple[str, ...]:
+        """Batch keys the model reads for training."""
+        return (*self.input_keys, BATCH_TOKENS)
+
+
+PRESETS: dict[str, dict[str, object]] = {
+    "cpu": {},
+    "thesis": {"hidden": 1024, "n_joint_steps": 270},
+}

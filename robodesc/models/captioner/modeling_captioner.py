@@ -1,0 +1,594 @@
+"""The thesis captioner (Chapter 3): start/end image regions + 14-D joint trace -> one sentence.
+
+Data flow (B batch, R regions, T joint steps, H hidden, E word embedding, L tokens, V vocabulary)::
+
+    regions (B, R, F) --Linear+ReLU (3.2)--> I_e (B, R, H) --W_ki (once)--> image keys (B, R, H)
+    joints (B, T, 14) --Linear+ReLU--> GRU (3.3) --> J_e (B, T, H), J_hidden (B, H)
+    J_e --W_kj (once)--> joint keys (B, T, H)
+    decoder, per token t:
+        C_i = attn(D_hidden, image keys, I_e)       additive attention, eq. 3.4-3.5
+        C_j = attn(D_hidden, joint keys, J_e)       eq. 3.6-3.7
+        C_final = self-attention pooling over the set {C_i, C_j}   eq. 3.8
+        D_hidden = GRUCell([embed(w_{t-1}), C_final], D_hidden)     eq. 3.9, D_hidden_0 = J_hidden
+        logits_t = Linear(dropout(D_hidden))                         (B, V)
+
+The key projections ``I_e W_k + b_k`` and ``J_e W_k + b_k`` do not depend on the decoder state, so they are
+computed once per sequence (``Captioner.encode``) and reused at every step, by training, greedy and beam
+decoding alike (recomputing them per step made training 2-4x slower in the notes' measurements).
+
+``CaptionerModel`` is the wrapper that owns the loss, decoding, the stochastic forward pass and checkpoints;
+``Captioner`` and the blocks below are plain ``nn.Module`` s.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Literal, overload
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
+from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
+from robodesc.models.backbones import SmallCNN
+from robodesc.models.base import RobodescModel, check_batch_keys
+from robodesc.models.captioner.configuration_captioner import Backbone, CaptionerConfig, Modality
+from robodesc.models.decoding import GenerationOutput, beam_search, greedy_search
+
+logger = logging.getLogger(__name__)
+
+
+class DecodeStrategy(StrEnum):
+    """Decoding strategies of ``generate``; all share ``CaptionerModel.step``."""
+
+    GREEDY = "greedy"
+    BEAM = "beam"
+
+
+# ----------------------------------------------------------------------------------------------- blocks
+class AdditiveAttention(nn.Module):
+    """Bahdanau attention of a query over a set (eq. 3.4-3.7).
+
+    ``weights = softmax(W_v tanh(q W_q + b_q + K) + b_v)`` with ``K = X W_k + b_k`` precomputed by
+    ``project_keys``; the context is ``weights . X``.
+
+    Args:
+        hidden: Width of query, keys and values.
+    """
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.query_proj = nn.Linear(hidden, hidden)  # W_q, b_q
+        self.key_proj = nn.Linear(hidden, hidden)  # W_k, b_k
+        self.score = nn.Linear(hidden, 1)  # W_v, b_v
+
+    def project_keys(self, values: Tensor) -> Tensor:
+        """(B, N, H) values -> (B, N, H) keys; call once per sequence."""
+        return self.key_proj(values)
+
+    def forward(self, query: Tensor, keys: Tensor, values: Tensor) -> tuple[Tensor, Tensor]:
+        """Attend.
+
+        Args:
+            query: (B, H) decoder state.
+            keys: (B, N, H) output of ``project_keys``.
+            values: (B, N, H) the encoded set.
+
+        Returns:
+            Context (B, H) and attention weights (B, N).
+        """
+        energy = self.score(torch.tanh(self.query_proj(query).unsqueeze(1) + keys)).squeeze(-1)  # (B, N)
+        weights = energy.softmax(dim=-1)
+        context = torch.bmm(weights.unsqueeze(1), values).squeeze(1)  # (B, H)
+        return context, weights
+
+
+class ContextSelfAttention(nn.Module):
+    """Additive self-attention over the set of context vectors ``{C_i, C_j}`` (eq. 3.8).
+
+    Each element is both query and key of itself:
+    ``e_n = W_v tanh(c_n W_q + b_q + c_n W_k + b_k) + b_v``, ``C_final = softmax_n(e) . [C_i, C_j]``.
+    (W_q and W_k could be merged into one matrix; they are kept separate to match the thesis' equation.)
+
+    Args:
+        hidden: Width of the context vectors.
+    """
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.query_proj = nn.Linear(hidden, hidden)
+        self.key_proj = nn.Linear(hidden, hidden)
+        self.score = nn.Linear(hidden, 1)
+
+    def forward(self, contexts: Tensor) -> tuple[Tensor, Tensor]:
+        """Pool the context set.
+
+        Args:
+            contexts: (B, M, H), M = 2 (image context, joint context).
+
+        Returns:
+            C_final (B, H) and the weights over the M contexts (B, M).
+        """
+        energy = self.score(torch.tanh(self.query_proj(contexts) + self.key_proj(contexts))).squeeze(
+            -1
+        )  # (B, M)
+        weights = energy.softmax(dim=-1)
+        return torch.bmm(weights.unsqueeze(1), contexts).squeeze(1), weights  # (B, H), (B, M)
+
+
+class ImageEncoder(nn.Module):
+    """Region features -> image embedding I_e = ReLU(I_final W_image + b_image) (eq. 3.2).
+
+    With ``backbone == "cnn"`` it owns a ``SmallCNN`` that first turns raw frames into regions.
+
+    Args:
+        config: The captioner config.
+    """
+
+    def __init__(self, config: CaptionerConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.cnn = (
+            SmallCNN(config.cnn_channels, config.region_grid) if config.backbone == Backbone.CNN else None
+        )
+        self.proj = nn.Linear(config.feature_dim, config.hidden)
+        self.dropout = nn.Dropout(config.dropout)
+
+    def forward(self, batch: dict[str, Tensor]) -> Tensor:
+        """Return I_e, (B, R, H), R = start-image regions followed by end-image regions."""
+        cfg = self.config
+        if self.cnn is not None:
+            images = batch[BATCH_IMAGES]  # (B, n_images, 3, S, S)
+            expected = (cfg.n_images, 3, cfg.image_size, cfg.image_size)
+            if images.dim() != 5 or tuple(images.shape[1:]) != expected:
+                raise ValueError(
+                    f"`{BATCH_IMAGES}` must be (B, {', '.join(map(str, expected))}). "
+                    f"Got {tuple(images.shape)}."
+                )
+            B = images.shape[0]
+            regions = self.cnn(images.flatten(0, 1))  # (B * n_images, grid*grid, C)
+            regions = regions.reshape(B, cfg.n_regions, -1)  # (B, R, C)
+        else:
+            regions = batch[BATCH_REGIONS]  # (B, R, F)
+            if regions.dim() != 3 or tuple(regions.shape[1:]) != (cfg.n_regions, cfg.feature_dim):
+                raise ValueError(
+                    f"`{BATCH_REGIONS}` must be (B, {cfg.n_regions}, {cfg.feature_dim}). "
+                    f"Got {tuple(regions.shape)}."
+                )
+        return self.dropout(F.relu(self.proj(regions)))  # (B, R, H)
+
+
+class JointEncoder(nn.Module):
+    """Joint trace -> (J_e, J_hidden) = GRU(ReLU(J W_joint + b_joint)) (eq. 3.3).
+
+    Args:
+        config: The captioner config.
+    """
+
+    def __init__(self, config: CaptionerConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.proj = nn.Linear(config.joint_dim, config.hidden)
+        self.dropout = nn.Dropout(config.dropout)
+        self.gru = nn.GRU(config.hidden, config.hidden, batch_first=True)
+
+    def forward(self, joints: Tensor) -> tuple[Tensor, Tensor]:
+        """Encode (B, T, 14) joints into J_e (B, T, H) and J_hidden (B, H)."""
+        cfg = self.config
+        if joints.dim() != 3 or tuple(joints.shape[1:]) != (cfg.n_joint_steps, cfg.joint_dim):
+            raise ValueError(
+                f"`{BATCH_JOINTS}` must be (B, {cfg.n_joint_steps}, {cfg.joint_dim}). "
+                f"Got {tuple(joints.shape)}."
+            )
+        x = self.dropout(F.relu(self.proj(joints)))  # (B, T, H)
+        outputs, last = self.gru(x)  # (B, T, H), (1, B, H)
+        return outputs, last.squeeze(0)  # (B, T, H), (B, H)
+
+
+@dataclass
+class EncoderMemory:
+    """Everything the decoder reads that stays fixed over one caption (encoded once per sequence).
+
+    Attributes:
+        init_hidden: (B, H) decoder start state: J_hidden, or a linear map of the mean I_e (image only).
+        image_values: (B, R, H) I_e, or None without images.
+        image_keys: (B, R, H) I_e W_ki + b_ki, or None.
+        joint_values: (B, T, H) J_e, or None without joints.
+        joint_keys: (B, T, H) J_e W_kj + b_kj, or None.
+    """
+
+    init_hidden: Tensor
+    image_values: Tensor | None = None
+    image_keys: Tensor | None = None
+    joint_values: Tensor | None = None
+    joint_keys: Tensor | None = None
+
+    def repeat_interleave(self, repeats: int) -> EncoderMemory:
+        """Repeat every example ``repeats`` times along the batch (for beams): B -> B * repeats."""
+        return EncoderMemory(
+            **{
+                name: None if value is None else value.repeat_interleave(repeats, dim=0)
+                for name, value in vars(self).items()
+            }
+        )
+
+
+class Captioner(nn.Module):
+    """Encoders, attention and GRU decoder of the thesis model (plain ``nn.Module``).
+
+    Args:
+        config: The captioner config.
+    """
+
+    def __init__(self, config: CaptionerConfig) -> None:
+        super().__init__()
+        self.config = config
+        H = config.hidden
+        self.image_encoder = ImageEncoder(config) if config.uses_images else None
+        self.image_attention = AdditiveAttention(H) if config.uses_images else None
+        self.joint_encoder = JointEncoder(config) if config.uses_joints else None
+        self.joint_attention = AdditiveAttention(H) if config.uses_joints else None
+        self.fusion = ContextSelfAttention(H) if config.modality == Modality.BOTH else None
+        # Image-only has no J_hidden to start the decoder from (see CaptionerConfig.modality).
+        self.init_from_image = nn.Linear(H, H) if config.modality == Modality.IMAGE else None
+        self.embedding = nn.Embedding(config.vocab_size, config.embed_dim, padding_idx=PAD_ID)
+        self.cell = nn.GRUCell(config.embed_dim + H, H)
+        self.dropout = nn.Dropout(config.dropout)
+        self.out = nn.Linear(H, config.vocab_size)
+
+    def encode(self, batch: dict[str, Tensor]) -> EncoderMemory:
+        """Run the encoders and project the attention keys once."""
+        memory = {}
+        if self.image_encoder is not None:
+            image_values = self.image_encoder(batch)  # (B, R, H)
+            memory["image_values"] = image_values
+            memory["image_keys"] = self.image_attention.project_keys(image_values)  # (B, R, H)
+        if self.joint_encoder is not None:
+            joint_values, joint_hidden = self.joint_encoder(batch[BATCH_JOINTS])  # (B, T, H), (B, H)
+            memory["joint_values"] = joint_values
+            memory["joint_keys"] = self.joint_attention.project_keys(joint_values)  # (B, T, H)
+            memory["init_hidden"] = joint_hidden
+        else:
+            memory["init_hidden"] = self.init_from_image(memory["image_values"].mean(dim=1))  # (B, H)
+        return EncoderMemory(**memory)
+
+    def decode_step(self, emb: Tensor, hidden: Tensor, memory: EncoderMemory) -> tuple[Tensor, Tensor | None]:
+        """One decoder step (eq. 3.4-3.9) from an embedded previous word.
+
+        Args:
+            emb: (N, E) embedded (and dropped-out) previous word.
+            hidden: (N, H) previous decoder state D_hidden.
+            memory: Encoder memory with batch N.
+
+        Returns:
+            New state (N, H) and the image attention weights (N, R) (None without images).
+        """
+        contexts = []
+        image_weights = None
+        if self.image_attention is not None:
+            c_i, image_weights = self.image_attention(
+                hidden, memory.image_keys, memory.image_values
+            )  # (N, H)
+            contexts.append(c_i)
+        if self.joint_attention is not None:
+            c_j, _ = self.joint_attention(hidden, memory.joint_keys, memory.joint_values)  # (N, H)
+            contexts.append(c_j)
+        if self.fusion is not None:
+            context, _ = self.fusion(torch.stack(contexts, dim=1))  # (N, 2, H) -> (N, H)
+        else:
+            context = contexts[0]
+        return self.cell(torch.cat([emb, context], dim=-1), hidden), image_weights  # (N, H)
+
+    def logits(self, hidden: Tensor) -> Tensor:
+        """Output layer: (..., H) decoder states -> (..., V) logits."""
+        return self.out(self.dropout(hidden))
+
+    def teacher_forced_logits(self, inputs: Tensor, memory: EncoderMemory) -> Tensor:
+        """Run the decoder over given input tokens (teacher forcing).
+
+        Args:
+            inputs: (B, L) tokens starting with ``<sos>``.
+            memory: Encoder memory with batch B.
+
+        Returns:
+            (B, L, V) logits of the next token at each position.
+        """
+        emb = self.dropout(self.embedding(inputs))  # (B, L, E)
+        hidden = memory.init_hidden
+        states = []
+        for t in range(inputs.shape[1]):
+            hidden, _ = self.decode_step(emb[:, t], hidden, memory)
+            states.append(hidden)
+        return self.logits(torch.stack(states, dim=1))  # (B, L, H) -> (B, L, V)
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+@dataclass
+class StochasticForwardOutput:
+    """Result of ``CaptionerModel.stochastic_forward`` (thesis §4.6, Fig. 4.7).
+
+    Attributes:
+        tokens: (B, L) the scored sentence, as in ``GenerationOutput.tokens``.
+        mask: (B, L) True at words and at the final ``<eos>``, False at padding.
+        mean_prob: (B, L) mean over passes of the probability given to each token.
+        var_prob: (B, L) variance over passes (population variance, so 0 for one pass) of that probability.
+        sentences: The decoded sentences, if the model holds a vocabulary.
+    """
+
+    tokens: Tensor
+    mask: Tensor
+    mean_prob: Tensor
+    var_prob: Tensor
+    sentences: list[str] | None = None
+
+
+# ---------------------------------------------------------------------------------------------- wrapper
+class CaptionerModel(RobodescModel):
+    """Thesis captioner wrapper: loss, decoding, stochastic forward pass, checkpoints.
+
+    Args:
+        config: The model configuration.
+        vocab: Vocabulary used by ``generate`` to return sentences and saved as ``tokenizer.json``; optional
+            (``generate_ids`` works without it). Its size must equal ``config.vocab_size``.
+
+    Raises:
+        ValueError: If ``vocab`` does not match ``config.vocab_size``.
+    """
+
+    config_class = CaptionerConfig
+    name = "captioner"
+
+    def __init__(self, config: CaptionerConfig, vocab: Vocabulary | None = None) -> None:
+        super().__init__(config, vocab)
+        if vocab is not None and len(vocab) != config.vocab_size:
+            raise ValueError(
+                f"`config.vocab_size` ({config.vocab_size}) must equal len(vocab) ({len(vocab)}); "
+                "build the config with vocab_size=len(vocab)."
+            )
+        self.model = Captioner(config)
+
+    # ------------------------------------------------------------------------------------ training
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+        """Teacher-forced cross entropy over the caption tokens, ignoring ``<pad>``.
+
+        Args:
+            batch: Must hold ``config.train_keys``; ``BATCH_TOKENS`` is (B, L) ``<sos> ... <eos> <pad>*``.
+
+        Returns:
+            The mean token loss and scalars ``loss``, ``token_acc`` (share of target tokens predicted
+            right by argmax) and ``n_tokens``.
+        """
+        check_batch_keys(batch, self.config.train_keys, f"CaptionerModel({self.config.modality.value})")
+        tokens = batch[BATCH_TOKENS]  # (B, L)
+        # Trim trailing all-pad columns: no loss there, and the decoder loop is the main cost.
+        length = int((tokens != PAD_ID).sum(dim=1).max())
+        tokens = tokens[:, :length]
+        inputs, targets = tokens[:, :-1], tokens[:, 1:]  # (B, L-1)
+        logits = self.model.teacher_forced_logits(inputs, self.model.encode(batch))  # (B, L-1, V)
+        loss = F.cross_entropy(logits.flatten(0, 1).float(), targets.flatten(), ignore_index=PAD_ID)
+        with torch.no_grad():
+            mask = targets != PAD_ID
+            n_tokens = int(mask.sum())
+            correct = int(((logits.argmax(dim=-1) == targets) & mask).sum())
+        return loss, {
+            "loss": loss.item(),
+            "token_acc": correct / max(n_tokens, 1),
+            "n_tokens": float(n_tokens),
+        }
+
+    # ------------------------------------------------------------------------------------ decoding
+    def step(
+        self, tokens: Tensor, hidden: Tensor, memory: EncoderMemory
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """One decoding step shared by every strategy.
+
+        Args:
+            tokens: (N,) previous token ids.
+            hidden: (N, H) decoder state.
+            memory: Encoder memory with batch N.
+
+        Returns:
+            Log-probabilities of the next token (N, V), renormalised with ``<pad>`` and ``<sos>`` excluded
+            (they are never generated), the new state (N, H) and the image attention weights (N, R) or None.
+        """
+        emb = self.model.dropout(self.model.embedding(tokens))  # (N, E)
+        hidden, image_weights = self.model.decode_step(emb, hidden, memory)
+        logits = self.model.logits(hidden).float()  # (N, V)
+        logits[:, [PAD_ID, SOS_ID]] = float("-inf")
+        return logits.log_softmax(dim=-1), hidden, image_weights
+
+    @torch.no_grad()
+    def generate_ids(
+        self,
+        batch: dict[str, Tensor],
+        max_len: int | None = None,
+        strategy: DecodeStrategy | str = DecodeStrategy.GREEDY,
+        beam_size: int | None = None,
+        return_attention: bool = False,
+    ) -> GenerationOutput:
+        """Decode token ids.
+
+        Args:
+            batch: Must hold ``config.input_keys``.
+            max_len: Caption length *including* ``<sos>`` and ``<eos>`` (default ``config.max_len``), so at
+                most ``max_len - 1`` tokens are generated.
+            strategy: "greedy" or "beam".
+            beam_size: Beam width (default ``config.beam_size``); ignored by greedy.
+            return_attention: Also return the per-step image attention weights.
+
+        Returns:
+            The generated tokens, their scores and optionally the attention weights.
+
+        Raises:
+            ValueError: On an unknown strategy or bad ``max_len``/``beam_size``.
+        """
+        try:
+            strategy = DecodeStrategy(strategy)
+        except ValueError:
+            raise ValueError(
+                f"`strategy` must be one of {[s.value for s in DecodeStrategy]}. Got {strategy!r}."
+            ) from None
+        max_len = self.config.max_len if max_len is None else max_len
+        if max_len < 2:
+            raise ValueError(f"`max_len` must be >= 2. Got {max_len}.")
+        check_batch_keys(batch, self.config.input_keys, f"CaptionerModel({self.config.modality.value})")
+        memory = self.model.encode(batch)
+        keep_attention = return_attention and self.config.uses_images
+        if strategy == DecodeStrategy.GREEDY:
+            return self._greedy(memory, max_len - 1, keep_attention)
+        beam_size = self.config.beam_size if beam_size is None else beam_size
+        if beam_size < 1:
+            raise ValueError(f"`beam_size` must be >= 1. Got {beam_size}.")
+        return self._beam(memory, max_len - 1, beam_size, keep_attention)
+
+    def _greedy(self, memory: EncoderMemory, n_steps: int, keep_attention: bool) -> GenerationOutput:
+        return greedy_search(
+            lambda tokens, hidden: self.step(tokens, hidden, memory),
+            memory.init_hidden,
+            batch_size=memory.init_hidden.shape[0],
+            n_steps=n_steps,
+            device=memory.init_hidden.device,
+            keep_attention=keep_attention,
+        )
+
+    def _beam(
+        self, memory: EncoderMemory, n_steps: int, beam_size: int, keep_attention: bool
+    ) -> GenerationOutput:
+        B = memory.init_hidden.shape[0]
+        # Encoded once per example, then shared by its beams: (B, ...) -> (B * K, ...), example-major.
+        memory = memory.repeat_interleave(beam_size)
+        return beam_search(
+            lambda tokens, hidden: self.step(tokens, hidden, memory),
+            memory.init_hidden,
+            reorder=lambda hidden, index: hidden.index_select(0, index),
+            batch_size=B,
+            beam_size=beam_size,
+            n_steps=n_steps,
+            device=memory.init_hidden.device,
+            keep_attention=keep_attention,
+        )
+
+    @overload
+    def generate(
+        self,
+        batch: dict[str, Tensor],
+        max_len: int | None = ...,
+        strategy: DecodeStrategy | str = ...,
+        beam_size: int | None = ...,
+        return_attention: Literal[False] = ...,
+    ) -> list[str]: ...
+
+    @overload
+    def generate(
+        self,
+        batch: dict[str, Tensor],
+        max_len: int | None = ...,
+        strategy: DecodeStrategy | str = ...,
+        beam_size: int | None = ...,
+        return_attention: Literal[True] = ...,
+    ) -> tuple[list[str], list[Tensor | None]]: ...
+
+    @torch.no_grad()
+    def generate(
+        self,
+        batch: dict[str, Tensor],
+        max_len: int | None = None,
+        strategy: DecodeStrategy | str = DecodeStrategy.GREEDY,
+        beam_size: int | None = None,
+        return_attention: bool = False,
+    ) -> list[str] | tuple[list[str], list[Tensor | None]]:
+        """Generate one sentence per example, decoded with the model's vocabulary.
+
+        Args:
+            batch: Must hold ``config.input_keys``.
+            max_len: Caption length including ``<sos>``/``<eos>`` (default ``config.max_len``).
+            strategy: "greedy" or "beam" (both use ``step``).
+            beam_size: Beam width for "beam" (default ``config.beam_size``).
+            return_attention: Also return, per example, the image attention weights (n_words + 1, R) of
+                every generated word and the ``<eos>`` (None for a control-only model).
+
+        Returns:
+            The sentences, or (sentences, attentions) when ``return_attention``.
+
+        Raises:
+            RuntimeError: If the model holds no vocabulary (use ``generate_ids`` then).
+        """
+        if self.vocab is None:
+            raise RuntimeError(
+                "CaptionerModel.generate needs a vocabulary: pass `vocab=` or use generate_ids()."
+            )
+        out = self.generate_ids(batch, max_len, strategy, beam_size, return_attention)
+        sentences = self.vocab.decode_batch(out.tokens.tolist())
+        if not return_attention:
+            return sentences
+        lengths = (out.tokens != PAD_ID).sum(dim=1).tolist()
+        if out.image_attention is None:
+            return sentences, [None] * len(sentences)
+        return sentences, [out.image_attention[i, :n] for i, n in enumerate(lengths)]
+
+    # -------------------------------------------------------------------------- stochastic forward
+    @torch.no_grad()
+    def stochastic_forward(
+        self,
+        batch: dict[str, Tensor],
+        n_passes: int = 500,
+        tokens: Tensor | None = None,
+        max_rows: int = 1024,
+    ) -> StochasticForwardOutput:
+        """Per-word confidence by MC dropout (thesis §4.6, Fig. 4.7).
+
+        The sentence is decoded once deterministically (greedy, dropout off) unless ``tokens`` is given;
+        then the whole network is run ``n_passes`` times with only dropout active, teacher-forced on that
+        sentence, and the probability given to each of its tokens is collected. Passes are batched: every
+        example is repeated along the batch, ``max_rows`` rows per forward.
+
+        Args:
+            batch: Must hold ``config.input_keys``.
+            n_passes: Number of stochastic passes (thesis 500).
+            tokens: (B, L) sentence to score, formatted like ``GenerationOutput.tokens`` (no ``<sos>``).
+            max_rows: Upper bound on rows per forward pass, to cap memory.
+
+        Returns:
+            Per-token mean and variance of the probability over the passes.
+
+        Raises:
+            ValueError: If ``n_passes`` or ``max_rows`` < 1.
+        """
+        if n_passes < 1 or max_rows < 1:
+            raise ValueError(f"`n_passes` and `max_rows` must be >= 1. Got {n_passes} and {max_rows}.")
+        was_training = self.training
+        self.eval()
+        try:
+            if tokens is None:
+                tokens = self.generate_ids(batch, strategy=DecodeStrategy.GREEDY).tokens  # (B, L)
+            B, L = tokens.shape
+            sos = torch.full((B, 1), SOS_ID, dtype=torch.long, device=tokens.device)
+            inputs = torch.cat([sos, tokens[:, :-1]], dim=1)  # (B, L)
+            mask = tokens != PAD_ID
+            probs = torch.empty(B * n_passes, L, device=tokens.device)
+            rows = torch.arange(B, device=tokens.device).repeat_interleave(n_passes)  # (B * n_passes,)
+            with self.mc_dropout():
+                for start in range(0, rows.numel(), max_rows):
+                    idx = rows[start : start + max_rows]
+                    sub = {k: batch[k].index_select(0, idx) for k in self.config.input_keys}
+                    logits = self.model.teacher_forced_logits(
+                        inputs[idx], self.model.encode(sub)
+                    )  # (n, L, V)
+                    p = (
+                        logits.float().softmax(dim=-1).gather(-1, tokens[idx][..., None]).squeeze(-1)
+                    )  # (n, L)
+                    probs[start : start + idx.numel()] = p
+        finally:
+            self.train(was_training)
+        probs = probs.view(B, n_passes, L).masked_fill(~mask[:, None], 0.0)  # (B, P, L)
+        sentences = self.vocab.decode_batch(tokens.tolist()) if self.vocab is not None else None
+        return StochasticForwardOutput(
+            tokens=tokens,
+            mask=mask,
+            mean_prob=probs.mean(dim=1),
+            var_prob=probs.var(dim=1, correction=0),
+            sentences=sentences,
+        )

@@ -1,0 +1,169 @@
+"""Greedy and beam decoding shared by every captioning model, driven by the model's single ``step``.
+
+A model exposes one step function (meshed-memory-transformer's ``CaptioningModel.step`` idea)::
+
+    step(tokens: (N,) previous ids, state) -> (log_probs (N, V), new_state, attention (N, R) | None)
+
+where ``state`` is whatever the model carries between steps (a GRU hidden state for the captioner, cached
+keys for a transformer). Beam search also needs ``reorder(state, index)`` that picks rows ``index`` (N,)
+of the state. Encoder outputs that are the same for every beam of one example (e.g. projected attention
+keys) live in the step's closure, repeated once per beam, and never need reordering.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from robodesc.data.vocab import EOS_ID, PAD_ID, SOS_ID
+
+StepFn = Callable[[Tensor, Any], tuple[Tensor, Any, Tensor | None]]
+ReorderFn = Callable[[Any, Tensor], Any]
+
+
+@dataclass
+class GenerationOutput:
+    """Result of decoding.
+
+    Attributes:
+        tokens: (B, L) generated ids without ``<sos>``: words, then ``<eos>`` (absent if the step limit was
+            reached first), then ``<pad>``.
+        scores: (B,) summed log-probabilities of the returned tokens (``<eos>`` included).
+        image_attention: (B, L, R) attention weights of the step that produced each token (zeros after
+            ``<eos>``), when requested and the model provides them; else None.
+    """
+
+    tokens: Tensor
+    scores: Tensor
+    image_attention: Tensor | None = None
+
+
+def greedy_search(
+    step: StepFn,
+    state: Any,
+    batch_size: int,
+    n_steps: int,
+    device: torch.device,
+    keep_attention: bool = False,
+) -> GenerationOutput:
+    """Pick the most likely token at every step.
+
+    Args:
+        step: The model's step function.
+        state: Initial decoder state for ``batch_size`` rows.
+        batch_size: B.
+        n_steps: Maximum number of generated tokens (``<eos>`` included).
+        device: Device of the decoder.
+        keep_attention: Collect the attention weights ``step`` returns.
+
+    Returns:
+        The decoded tokens, their scores and optionally the attention weights.
+    """
+    B = batch_size
+    tokens = torch.full((B,), SOS_ID, dtype=torch.long, device=device)
+    finished = torch.zeros(B, dtype=torch.bool, device=device)
+    scores = torch.zeros(B, device=device)
+    out, attention = [], []
+    for _ in range(n_steps):
+        log_probs, state, weights = step(tokens, state)  # (B, V)
+        best, tokens = log_probs.max(dim=-1)  # (B,)
+        tokens = tokens.masked_fill(finished, PAD_ID)
+        scores += best.masked_fill(finished, 0.0)
+        out.append(tokens)
+        if keep_attention and weights is not None:
+            attention.append(weights.masked_fill(finished[:, None], 0.0))
+        finished |= tokens == EOS_ID
+        if bool(finished.all()):
+            break
+    return GenerationOutput(
+        tokens=torch.stack(out, dim=1),  # (B, L)
+        scores=scores,
+        image_attention=torch.stack(attention, dim=1) if attention else None,  # (B, L, R)
+    )
+
+
+def beam_search(
+    step: StepFn,
+    state: Any,
+    reorder: ReorderFn,
+    batch_size: int,
+    beam_size: int,
+    n_steps: int,
+    device: torch.device,
+    keep_attention: bool = False,
+) -> GenerationOutput:
+    """Beam search batched over B x K rows, ranking by summed log-probabilities (no length normalisation).
+
+    Rows are example-major: row ``b * K + k`` is beam k of example b, so ``state`` (and whatever ``step``
+    closes over) must have been repeated with ``repeat_interleave(K, dim=0)``. A finished beam is extended
+    only by ``<pad>`` at no cost, so it competes with live beams at its final score.
+
+    Args:
+        step: The model's step function.
+        state: Initial decoder state for ``B * K`` rows.
+        reorder: ``reorder(state, index)`` returns the rows ``index`` (B*K,) of ``state``.
+        batch_size: B.
+        beam_size: K.
+        n_steps: Maximum number of generated tokens (``<eos>`` included).
+        device: Device of the decoder.
+        keep_attention: Collect the attention weights ``step`` returns.
+
+    Returns:
+        The best beam of every example.
+    """
+    B, K = batch_size, beam_size
+    tokens = torch.full((B * K,), SOS_ID, dtype=torch.long, device=device)
+    # Only beam 0 is live at the start, otherwise K copies of the same beam would fill the top K.
+    beam_scores = torch.full((B, K), float("-inf"), device=device)
+    beam_scores[:, 0] = 0.0
+    finished = torch.zeros(B, K, dtype=torch.bool, device=device)
+    history = torch.zeros(B, K, 0, dtype=torch.long, device=device)
+    attention = None
+    row_offset = (torch.arange(B, device=device) * K)[:, None]  # (B, 1)
+    pad_only = None
+    for _ in range(n_steps):
+        log_probs, state, weights = step(tokens, state)  # (B*K, V)
+        V = log_probs.shape[-1]
+        if pad_only is None:
+            pad_only = torch.full((V,), float("-inf"), device=device)
+            pad_only[PAD_ID] = 0.0
+        log_probs = torch.where(finished[..., None], pad_only, log_probs.view(B, K, V))  # (B, K, V)
+        candidates = (beam_scores[..., None] + log_probs).view(B, K * V)  # (B, K*V)
+        beam_scores, flat = candidates.topk(K, dim=-1)  # (B, K)
+        source = torch.div(flat, V, rounding_mode="floor")  # (B, K): the beam each candidate extends
+        tokens = flat % V  # (B, K)
+        history = torch.cat([_pick(history, source), tokens[..., None]], dim=-1)  # (B, K, t)
+        if keep_attention and weights is not None:
+            weights = _pick(weights.view(B, K, -1), source)  # (B, K, R)
+            weights = weights.masked_fill(_pick(finished, source)[..., None], 0.0)
+            attention = (
+                weights[:, :, None]
+                if attention is None
+                else torch.cat([_pick(attention, source), weights[:, :, None]], 2)
+            )
+        finished = _pick(finished, source) | (tokens == EOS_ID)
+        state = reorder(state, (row_offset + source).view(B * K))
+        tokens = tokens.view(B * K)
+        # Scores only fall as beams grow: once the best finished beam scores at least as well as every live
+        # one, no later step can change the winner, so stopping here gives the identical result.
+        best_finished = beam_scores.masked_fill(~finished, float("-inf")).max(dim=1).values  # (B,)
+        best_live = beam_scores.masked_fill(finished, float("-inf")).max(dim=1).values  # (B,)
+        if bool((best_finished >= best_live).all()):
+            break
+    best = beam_scores.argmax(dim=1)  # (B,)
+    rows = torch.arange(B, device=device)
+    return GenerationOutput(
+        tokens=history[rows, best],  # (B, L)
+        scores=beam_scores[rows, best],
+        image_attention=attention[rows, best] if attention is not None else None,  # (B, L, R)
+    )
+
+
+def _pick(x: Tensor, source: Tensor) -> Tensor:
+    """Select beams along dim 1: x (B, K, ...) and source (B, K) -> (B, K, ...)."""
+    index = source.view(*source.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
+    return x.gather(1, index)

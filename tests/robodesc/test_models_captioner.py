@@ -1,0 +1,424 @@
+import dataclasses
+import itertools
+import json
+import math
+import time
+
+import pytest
+import torch
+
+from robodesc.constants import (
+    BATCH_IMAGES,
+    BATCH_JOINTS,
+    BATCH_REGIONS,
+    BATCH_TOKENS,
+    CONFIG_FILE,
+    TOKENIZER_FILE,
+    WEIGHTS_FILE,
+)
+from robodesc.data.vocab import EOS_ID, PAD_ID, SOS_ID, Vocabulary
+from robodesc.models import MODELS, ModelConfig, make_model
+from robodesc.models.captioner import CaptionerConfig, CaptionerModel, Modality
+
+torch.set_num_threads(1)
+
+CAPTIONS = [
+    "the left robot took the red mug from the front of the table",
+    "the blue mug was handed to the right robot",
+    "a jar lid was turned by the right robot",
+    "the green bottle was partially poured by the left robot into the small gray circular bowl at the back",
+]
+VOCAB = Vocabulary.build(CAPTIONS)
+COMBOS = [(m, b) for m in ("both", "control", "image") for b in ("efficientnet_lite0", "cnn")]
+
+
+def small_config(**overrides) -> CaptionerConfig:
+    """A fast config for tests: narrow, short joint trace, small CNN input."""
+    values = {
+        "hidden": 32,
+        "embed_dim": 16,
+        "n_joint_steps": 8,
+        "image_size": 32,
+        "cnn_channels": (8, 8, 16, 16),
+        "vocab_size": len(VOCAB),
+        "max_len": 27,
+    }
+    values.update(overrides)
+    return CaptionerConfig(**values)
+
+
+def make_batch(config: CaptionerConfig, B: int = 4, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    captions = [CAPTIONS[i % len(CAPTIONS)] for i in range(B)]
+    batch = {
+        BATCH_REGIONS: torch.rand(B, config.n_regions, config.feature_dim, generator=g),
+        # Blocky random images: per-pixel noise would average out in the CNN's pooling.
+        BATCH_IMAGES: torch.nn.functional.interpolate(
+            torch.rand(B * config.n_images, 3, 4, 4, generator=g), size=config.image_size
+        ).view(B, config.n_images, 3, config.image_size, config.image_size),
+        BATCH_JOINTS: torch.randn(B, config.n_joint_steps, config.joint_dim, generator=g),
+    }
+    if config.vocab_size == len(VOCAB):
+        batch[BATCH_TOKENS] = torch.tensor([VOCAB.encode(c, config.max_len, truncate=True) for c in captions])
+    return batch
+
+
+# ------------------------------------------------------------------------------------------------ config
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_registry_defaults_construct(name):
+    config_cls, model_cls = MODELS[name]
+    config = config_cls()
+    assert config.type == name
+    model = make_model(config)
+    assert isinstance(model, model_cls) and model.num_parameters() > 0
+
+
+def test_presets():
+    thesis = CaptionerConfig.preset("thesis")
+    assert (thesis.hidden, thesis.n_joint_steps, thesis.embed_dim, thesis.max_len, thesis.beam_size) == (
+        1024,
+        270,
+        256,
+        27,
+        5,
+    )
+    assert CaptionerConfig.preset("cpu") == CaptionerConfig()
+    assert CaptionerConfig.preset("thesis", modality="image").modality == "image"
+    with pytest.raises(ValueError, match="`name`"):
+        CaptionerConfig.preset("huge")
+
+
+def test_config_parses_from_cli_with_draccus():
+    draccus = pytest.importorskip("draccus")
+
+    @dataclasses.dataclass
+    class TrainLike:
+        model: ModelConfig = dataclasses.field(default_factory=CaptionerConfig)
+
+    args = [
+        "--model.type=captioner",
+        "--model.hidden=64",
+        "--model.modality=image",
+        "--model.cnn_channels=[8,16]",
+    ]
+    parsed = draccus.parse(TrainLike, args=args).model
+    assert parsed == CaptionerConfig(hidden=64, modality="image", cnn_channels=(8, 16))
+    assert isinstance(parsed.modality, Modality)
+    assert draccus.parse(TrainLike, args=[]).model == CaptionerConfig()
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("modality", "audio"),
+        ("backbone", "resnet50"),
+        ("hidden", 0),
+        ("hidden", 2.5),
+        ("embed_dim", -1),
+        ("n_joint_steps", 0),
+        ("vocab_size", 3),
+        ("max_len", 2),
+        ("beam_size", 0),
+        ("dropout", 1.0),
+        ("dropout", -0.1),
+        ("cnn_channels", ()),
+        ("image_size", 8),
+    ],
+)
+def test_config_bad_values_raise(field, value):
+    with pytest.raises(ValueError, match=f"`{field}`") as info:
+        CaptionerConfig(**{field: value})
+    assert repr(value) in str(info.value) or str(value) in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("modality", "backbone", "keys"),
+    [
+        ("both", "efficientnet_lite0", (BATCH_REGIONS, BATCH_JOINTS)),
+        ("both", "cnn", (BATCH_IMAGES, BATCH_JOINTS)),
+        ("control", "cnn", (BATCH_JOINTS,)),
+        ("image", "efficientnet_lite0", (BATCH_REGIONS,)),
+        ("image", "cnn", (BATCH_IMAGES,)),
+    ],
+)
+def test_config_declares_data_needs(modality, backbone, keys):
+    config = CaptionerConfig(modality=modality, backbone=backbone)
+    assert config.input_keys == keys
+    assert config.train_keys == (*keys, BATCH_TOKENS)
+    assert config.n_regions == 50 and config.regions_per_image == 25
+    assert config.feature_dim == (1280 if backbone == "efficientnet_lite0" else 256)
+
+
+# -------------------------------------------------------------------------------------- forward/backward
+@pytest.mark.parametrize(("modality", "backbone"), COMBOS)
+def test_forward_backward_every_parameter_gets_gradient(modality, backbone):
+    torch.manual_seed(0)
+    config = small_config(modality=modality, backbone=backbone)
+    model = CaptionerModel(config)
+    model.train()
+    batch = make_batch(config)
+    loss, scalars = model(batch)
+    assert loss.dim() == 0 and torch.isfinite(loss)
+    assert math.isclose(scalars["loss"], loss.item()) and 0.0 <= scalars["token_acc"] <= 1.0
+    assert scalars["n_tokens"] == sum(len(c.split()) + 1 for c in CAPTIONS)  # words + <eos>
+    # untrained: loss is near log(V)
+    assert abs(loss.item() - math.log(config.vocab_size)) < 1.0
+    loss.backward()
+    without_grad = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert without_grad == []
+    if modality == "control":
+        assert model.model.image_encoder is None
+    if modality == "image":
+        assert model.model.joint_encoder is None and model.model.init_from_image is not None
+
+
+@pytest.mark.parametrize(("modality", "backbone"), COMBOS)
+def test_generate_ids_shapes_and_attention(modality, backbone):
+    torch.manual_seed(0)
+    config = small_config(modality=modality, backbone=backbone, max_len=9)
+    model = CaptionerModel(config).eval()
+    batch = make_batch(config, B=3)
+    for strategy in ("greedy", "beam"):
+        out = model.generate_ids(batch, strategy=strategy, beam_size=3, return_attention=True)
+        assert out.tokens.dtype == torch.long and out.tokens.shape[0] == 3 and out.tokens.shape[1] <= 8
+        assert not ((out.tokens == SOS_ID).any() or (out.tokens[:, 0] == PAD_ID).any())
+        assert out.scores.shape == (3,) and (out.scores <= 0).all()
+        if modality == "control":
+            assert out.image_attention is None
+        else:
+            assert out.image_attention.shape == (*out.tokens.shape, config.n_regions)
+            live = out.tokens != PAD_ID
+            torch.testing.assert_close(out.image_attention.sum(-1)[live], torch.ones(int(live.sum())))
+
+
+def test_batch_errors_name_the_problem():
+    config = small_config()
+    model = CaptionerModel(config)
+    batch = make_batch(config)
+    with pytest.raises(KeyError, match=BATCH_REGIONS):
+        model({k: v for k, v in batch.items() if k != BATCH_REGIONS})
+    with pytest.raises(ValueError, match=BATCH_JOINTS):
+        model({**batch, BATCH_JOINTS: batch[BATCH_JOINTS][:, :5]})
+    with pytest.raises(ValueError, match="strategy"):
+        model.generate_ids(batch, strategy="sample")
+    with pytest.raises(RuntimeError, match="vocabulary"):
+        model.generate(batch)
+    with pytest.raises(ValueError, match="vocab_size"):
+        CaptionerModel(dataclasses.replace(config, vocab_size=config.vocab_size + 1), VOCAB)
+
+
+# --------------------------------------------------------------------------------------------- decoding
+def test_beam_size_one_equals_greedy():
+    torch.manual_seed(1)
+    config = small_config()
+    model = CaptionerModel(config).eval()
+    batch = make_batch(config, B=6, seed=3)
+    greedy = model.generate_ids(batch, strategy="greedy")
+    beam = model.generate_ids(batch, strategy="beam", beam_size=1)
+    assert torch.equal(greedy.tokens, beam.tokens)
+    torch.testing.assert_close(greedy.scores, beam.scores)
+
+
+def _sequence_log_prob(model, batch, seq):
+    memory = model.model.encode(batch)
+    hidden, token, total = memory.init_hidden, torch.tensor([SOS_ID]), 0.0
+    for t in seq:
+        log_probs, hidden, _ = model.step(token, hidden, memory)
+        total += log_probs[0, t].item()
+        token = torch.tensor([t])
+    return total
+
+
+def test_beam_search_finds_exhaustive_optimum():
+    # 2 words + <eos> + <unk> can be generated; 3 steps -> 4 + 16 + 64 candidate sequences.
+    torch.manual_seed(4)
+    config = small_config(vocab_size=6, max_len=4, dropout=0.0)
+    model = CaptionerModel(config).eval()
+    generable = [EOS_ID, 3, 4, 5]
+    for seed in range(3):
+        batch = make_batch(config, B=1, seed=seed)
+        candidates = [
+            seq
+            for n in (1, 2, 3)
+            for seq in itertools.product(generable, repeat=n)
+            if EOS_ID not in seq[:-1] and (n == 3 or seq[-1] == EOS_ID)
+        ]
+        scores = {seq: _sequence_log_prob(model, batch, seq) for seq in candidates}
+        best = max(scores, key=scores.get)
+        out = model.generate_ids(batch, strategy="beam", beam_size=len(candidates))
+        got = tuple(t for t in out.tokens[0].tolist() if t != PAD_ID)
+        assert got == best
+        assert math.isclose(out.scores[0].item(), scores[best], abs_tol=1e-5)
+        # a narrow beam never beats the optimum, and the greedy path is one candidate
+        narrow = model.generate_ids(batch, strategy="beam", beam_size=2).scores[0].item()
+        assert narrow <= scores[best] + 1e-5
+
+
+def test_beam_attention_belongs_to_the_returned_sentence():
+    torch.manual_seed(2)
+    config = small_config(max_len=10, dropout=0.0)
+    model = CaptionerModel(config).eval()
+    batch = make_batch(config, B=3, seed=5)
+    out = model.generate_ids(batch, strategy="beam", beam_size=4, return_attention=True)
+    memory = model.model.encode(batch)
+    hidden, token = memory.init_hidden, torch.full((3,), SOS_ID)
+    for t in range(out.tokens.shape[1]):
+        _, hidden, weights = model.step(token, hidden, memory)
+        live = out.tokens[:, t] != PAD_ID
+        torch.testing.assert_close(out.image_attention[live, t], weights[live])
+        token = out.tokens[:, t]
+
+
+def _overfit(config, steps=300):
+    torch.manual_seed(0)
+    model = CaptionerModel(config, VOCAB)
+    batch = make_batch(config, B=4)
+    optimizer = model.configure_optimizers(lr=3e-3)
+    model.train()
+    for step in range(steps):  # noqa: B007 (returned)
+        loss, scalars = model(batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if scalars["loss"] < 0.02:
+            break
+    return model.eval(), batch, scalars, step
+
+
+@pytest.mark.parametrize(
+    ("modality", "backbone"), [("both", "efficientnet_lite0"), ("image", "cnn"), ("control", "cnn")]
+)
+def test_overfit_four_examples_then_decode_them(modality, backbone):
+    start = time.perf_counter()
+    # Default width (hidden 256, embedding 256, dropout 0.2); a short joint trace keeps it fast.
+    config = CaptionerConfig(
+        modality=modality, backbone=backbone, n_joint_steps=16, vocab_size=len(VOCAB), image_size=64
+    )
+    model, batch, scalars, step = _overfit(config)
+    assert scalars["loss"] < 0.02, f"loss {scalars['loss']} after {step + 1} steps"
+    assert model.generate(batch, strategy="greedy") == CAPTIONS
+    assert model.generate(batch, strategy="beam") == CAPTIONS
+    assert time.perf_counter() - start < 20
+
+
+def test_generate_return_attention_per_word():
+    config = small_config()
+    model = CaptionerModel(config, VOCAB).eval()
+    sentences, attention = model.generate(make_batch(config, B=2), max_len=7, return_attention=True)
+    assert len(sentences) == 2 and all(isinstance(s, str) for s in sentences)
+    for sentence, weights in zip(sentences, attention, strict=True):
+        n_words = len(sentence.split())
+        assert weights.shape[1] == config.n_regions
+        assert weights.shape[0] in (n_words, n_words + 1)  # + the <eos> step when it was reached
+
+
+# ----------------------------------------------------------------------------------------- checkpoints
+@pytest.mark.parametrize(("modality", "backbone"), [("both", "efficientnet_lite0"), ("image", "cnn")])
+def test_save_load_round_trip_is_exact(tmp_path, modality, backbone):
+    torch.manual_seed(0)
+    config = small_config(modality=modality, backbone=backbone, dropout=0.1)
+    model = CaptionerModel(config, VOCAB).eval()
+    model.save_pretrained(tmp_path)
+    assert {CONFIG_FILE, WEIGHTS_FILE, TOKENIZER_FILE} <= {p.name for p in tmp_path.iterdir()}
+    assert (
+        not list(tmp_path.glob("*.pt"))
+        and not list(tmp_path.glob("*.bin"))
+        and not list(tmp_path.glob("*.pkl"))
+    )
+    saved = json.loads((tmp_path / CONFIG_FILE).read_text())
+    assert (
+        saved["type"] == "captioner"
+        and saved["modality"] == modality
+        and saved["cnn_channels"] == [8, 8, 16, 16]
+    )
+
+    loaded = CaptionerModel.from_pretrained(tmp_path)
+    assert loaded.config == config and loaded.vocab == VOCAB and not loaded.training
+    before, after = model.state_dict(), loaded.state_dict()
+    assert before.keys() == after.keys()
+    for name in before:
+        torch.testing.assert_close(after[name], before[name], rtol=0, atol=0, msg=name)
+    batch = make_batch(config)
+    for strategy in ("greedy", "beam"):
+        assert loaded.generate(batch, strategy=strategy) == model.generate(batch, strategy=strategy)
+    torch.testing.assert_close(loaded(batch)[0], model(batch)[0], rtol=0, atol=0)
+
+
+def test_load_foreign_folder_raises(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a robodesc checkpoint"):
+        CaptionerModel.from_pretrained(tmp_path)
+    CaptionerModel(small_config()).save_pretrained(tmp_path / "ok")
+    # a transformers/lerobot-style config.json next to valid weights
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / WEIGHTS_FILE).write_bytes((tmp_path / "ok" / WEIGHTS_FILE).read_bytes())
+    (foreign / CONFIG_FILE).write_text(json.dumps({"model_type": "bert", "hidden_size": 32}))
+    with pytest.raises(ValueError, match="not a robodesc checkpoint"):
+        CaptionerModel.from_pretrained(foreign)
+    # ours, but another model type, or fields this version does not know
+    config = json.loads((tmp_path / "ok" / CONFIG_FILE).read_text())
+    (foreign / CONFIG_FILE).write_text(json.dumps({**config, "type": "m2t"}))
+    with pytest.raises(ValueError, match="'m2t'"):
+        CaptionerModel.from_pretrained(foreign)
+    (foreign / CONFIG_FILE).write_text(json.dumps({**config, "hiden": 64}))
+    with pytest.raises(ValueError, match="hiden"):
+        CaptionerModel.from_pretrained(foreign)
+    # weights of a different shape do not load silently
+    CaptionerModel(small_config(hidden=16)).save_pretrained(tmp_path / "narrow")
+    (foreign / WEIGHTS_FILE).write_bytes((tmp_path / "narrow" / WEIGHTS_FILE).read_bytes())
+    (foreign / CONFIG_FILE).write_text(json.dumps(config))
+    with pytest.raises(RuntimeError):
+        CaptionerModel.from_pretrained(foreign)
+
+
+# ---------------------------------------------------------------------------------- stochastic forward
+def test_stochastic_forward_shapes_and_variance():
+    torch.manual_seed(0)
+    config = small_config(dropout=0.3, max_len=8)
+    model = CaptionerModel(config, VOCAB).eval()
+    batch = make_batch(config, B=3)
+    out = model.stochastic_forward(batch, n_passes=50, max_rows=64)
+    greedy = model.generate_ids(batch)
+    assert torch.equal(out.tokens, greedy.tokens) and not model.training
+    assert out.mean_prob.shape == out.var_prob.shape == out.mask.shape == out.tokens.shape
+    assert torch.equal(out.mask, out.tokens != PAD_ID)
+    assert ((out.mean_prob > 0) & (out.mean_prob <= 1))[out.mask].all() and (
+        out.mean_prob[~out.mask] == 0
+    ).all()
+    assert (out.var_prob[out.mask] > 0).all()  # dropout on: passes disagree
+    assert out.sentences == VOCAB.decode_batch(out.tokens.tolist())
+
+
+def test_stochastic_forward_without_dropout_has_zero_variance():
+    torch.manual_seed(0)
+    config = small_config(dropout=0.0, max_len=8)
+    model = CaptionerModel(config).eval()
+    batch = make_batch(config, B=2)
+    out = model.stochastic_forward(batch, n_passes=20, max_rows=16)
+    assert out.var_prob.abs().max().item() < 1e-12
+    # and the probabilities are those of the deterministic model
+    inputs = torch.cat([torch.full((2, 1), SOS_ID), out.tokens[:, :-1]], 1)
+    probs = model.model.teacher_forced_logits(inputs, model.model.encode(batch)).softmax(-1)
+    expected = probs.gather(-1, out.tokens[..., None]).squeeze(-1) * out.mask
+    torch.testing.assert_close(out.mean_prob, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_mc_dropout_switches_only_dropout_and_restores():
+    model = CaptionerModel(small_config(backbone="cnn")).train()
+    with model.mc_dropout():
+        states = {type(m).__name__: m.training for m in model.modules()}
+        assert states["Dropout"] and not states["GRUCell"] and not states["GroupNorm"]
+    assert all(m.training for m in model.modules())
+
+
+# ------------------------------------------------------------------------------------------- optimizer
+def test_configure_optimizers_groups():
+    model = CaptionerModel(small_config(backbone="cnn"))
+    optimizer = model.configure_optimizers(lr=1e-3, weight_decay=0.1)
+    decay, no_decay = optimizer.param_groups
+    assert decay["weight_decay"] == 0.1 and no_decay["weight_decay"] == 0.0
+    assert all(p.dim() >= 2 for p in decay["params"]) and all(p.dim() < 2 for p in no_decay["params"])
+    ids = {id(p) for g in optimizer.param_groups for p in g["params"]}
+    assert ids == {id(p) for p in model.parameters()} and len(ids) == len(decay["params"]) + len(
+        no_decay["params"]
+    )
