@@ -17,9 +17,8 @@ from policies_free_scripts.pick import grasp_and_lift, grasp_height
 HANDOVER_BOTTOM = np.array([-0.04, 0.0, 1.17])  # object bottom at the handover (world frame)
 # An up-pointing UR5e gripper needs its site above z = 1.1 here, or the upper arm hits its pedestal.
 UP = np.array([0.0, 0.0, 1.0])
-CLOSE_Y = np.array([0.0, 1.0, 0.0])
 RECEIVER_HEIGHT = 0.03  # receiver grip site above the bottom: the pads (site-27 mm..site+7 mm) hold the lowest 3 cm
-GIVER_DEPTH = 0.02  # giver grip site below the top: its pads hold the top ~3 cm
+GIVER_DEPTH = 0.028  # giver grip site below the top: its pads hold the top ~3.5 cm, the rim clear of the links
 
 
 def expert(world, spec) -> Actions:
@@ -27,32 +26,38 @@ def expert(world, spec) -> Actions:
     mo = Motion(world)
     giver, receiver = spec.giver, spec.receiver
     height, depth = grasp_height(spec.object.value)
-    depth = min(depth, GIVER_DEPTH)
-    R_up = grip_rotation(UP, CLOSE_Y)
-    # 1. receiver out of the way, below the handover point, gripper up (done while nothing is there)
+    depth = GIVER_DEPTH
+    pos0, R_obj = world.pose(spec.body)
+    R_give = mo.top_down(float(np.arctan2(R_obj[1, 0], R_obj[0, 0])))
+    # The giver keeps its wrist as it picked (turning a hanging object makes it swing about the pads);
+    # the receiver closes along the same horizontal axis, on the object's lower part.
+    R_up = grip_rotation(UP, R_give[:, 0])
     handover = HANDOVER_BOTTOM + (0, 0, height / 2)  # object centre at the handover
-    below = HANDOVER_BOTTOM + (0, 0, RECEIVER_HEIGHT - 0.06)
-    # via a high waypoint, so the wrist flip happens far above anything on the table
+    below = HANDOVER_BOTTOM + (0, 0, RECEIVER_HEIGHT - 0.10)
+    # 1. receiver below the handover point, gripper up, via a high waypoint so that the wrist flip
+    #    happens far above anything on the table
     p_home, R_home = world.site_pose(receiver)
     yield from mo.to_pose(receiver, p_home + (0.12, 0.0, 0.25), R_home, 25)
     yield from mo.to_pose(receiver, below, R_up, 40, best=True)
-    # 2. giver picks the object and brings it to the handover point, fingers closing along world y
+    # 2. giver picks the object and carries it (translation only) to the handover point
     yield from grasp_and_lift(mo, giver, spec.body, spec.object.value, lift=0.12, depth=depth)
-    # the object may have settled in the fingers: aim with the measured site-to-object offset
     site, _ = world.site_pose(giver)
-    offset_z = site[2] - world.pose(spec.body)[0][2]
-    yield from mo.to_pose(giver, handover + (0, 0, offset_z), mo.top_down(0.0), 45)
+    offset = site - world.pose(spec.body)[0]  # the object may have settled in the fingers
+    # arrive from above: the object's path never crosses the receiver's open fingers
+    yield from mo.to_pose(giver, handover + offset + (0, 0, 0.06), R_give, 45)
+    yield from mo.to_pose(giver, handover + offset, R_give, 15)
     yield from mo.hold(8)
     # 3. receiver re-plans on the measured object pose and rises onto its lower part
     pos, _ = world.pose(spec.body)
     bottom = pos - (0, 0, height / 2)
-    yield from mo.to_pose(receiver, bottom + (0, 0, RECEIVER_HEIGHT - 0.05), R_up, 20)
+    yield from mo.to_pose(receiver, bottom + (0, 0, RECEIVER_HEIGHT - 0.05), R_up, 15)
     yield from mo.to_pose(receiver, bottom + (0, 0, RECEIVER_HEIGHT), R_up, 20)
     yield from mo.grip(receiver, CLOSED, 15)
-    # 4. giver lets go and leaves straight up, then home
-    yield from mo.grip(giver, OPEN, 25)
-    p, R = world.site_pose(giver)
-    yield from mo.to_pose(giver, p + (0, 0, 0.08), mo.top_down(0.0), 15)
+    # 4. giver lets go while the receiver draws the object 1.5 cm down, out of the giver's finger links
+    p, _ = world.site_pose(receiver)
+    yield from mo.move({receiver: mo.solve(receiver, p - (0, 0, 0.015), R_up)}, 25, grips={giver: OPEN})
+    p, _ = world.site_pose(giver)
+    yield from mo.to_pose(giver, p + (0, 0, 0.08), R_give, 15)
     # 5. receiver brings the object towards its own side, then the giver goes home (notes: the giver's
     #    home path otherwise hits the object)
     p, _ = world.site_pose(receiver)

@@ -1,8 +1,8 @@
 """Object models of the thesis (Fig. 4.1), built from MuJoCo primitives with robosuite's generated objects.
 
 Every object is one rigid body with a free joint (the jar used for Twist adds a hinged lid; the saucepan's
-lid is its own free body). Containers are hollow (a floor plus a ring of boxes, the trick of robosuite's
-`HollowCylinderObject`) so that Pour can fill them with particles. Colors are not baked in: the world
+lid is its own free body). Graspable containers are solid (see `make_container`); bowls and the saucepan
+are hollow (a floor plus a ring of boxes, the trick of robosuite's `HollowCylinderObject`). Colors are not baked in: the world
 recolors an object's visual geoms at run time (`World.set_color`), so one compiled model serves every
 episode.
 
@@ -22,28 +22,24 @@ from robosuite.utils.mjcf_utils import add_to_dict
 from dataset_builder.language.schema import Bowl, GraspObject
 
 NEUTRAL = (0.8, 0.8, 0.8, 1.0)
-GRASP_FRICTION = (1.5, 0.01, 1e-4)
+GRASP_FRICTION = (1.5, 0.05, 1e-4)
 GRASP_CONDIM = 4
 
 
 @dataclass(frozen=True)
 class CupShape:
-    """Dimensions of a hollow, cylinder-like container (meters).
+    """Dimensions of a cylinder-like container (meters).
 
     Attributes:
-        radius: Outer radius of the body.
+        radius: Radius of the body.
         height: Total height.
-        wall: Wall thickness.
-        floor: Floor thickness.
-        neck_radius: If set, a narrower neck of this outer radius sits on top (bottle).
+        neck_radius: If set, a narrower neck of this radius sits on top (bottle).
         neck_height: Height of that neck (part of `height`).
         handle: Whether a C-shaped handle sticks out along +x (mug).
     """
 
     radius: float
     height: float
-    wall: float = 0.007
-    floor: float = 0.01
     neck_radius: float | None = None
     neck_height: float = 0.0
     handle: bool = False
@@ -52,10 +48,10 @@ class CupShape:
 # The five graspable objects. Heights keep room for two grippers during Exchange (giver near the rim,
 # receiver below it).
 GRASP_SHAPES: dict[GraspObject, CupShape] = {
-    GraspObject.MUG: CupShape(radius=0.036, height=0.11, handle=True),
-    GraspObject.SODA_CAN: CupShape(radius=0.033, height=0.125, wall=0.006),
-    GraspObject.JAR: CupShape(radius=0.038, height=0.12, wall=0.008),
-    GraspObject.GLASS: CupShape(radius=0.031, height=0.13, wall=0.006),
+    GraspObject.MUG: CupShape(radius=0.035, height=0.11, handle=True),
+    GraspObject.SODA_CAN: CupShape(radius=0.033, height=0.125),
+    GraspObject.JAR: CupShape(radius=0.036, height=0.12),
+    GraspObject.GLASS: CupShape(radius=0.030, height=0.13),
     GraspObject.BOTTLE: CupShape(radius=0.033, height=0.17, neck_radius=0.019, neck_height=0.045),
 }
 
@@ -116,14 +112,17 @@ def _cylinder(d: dict, name: str, pos, radius: float, half_h: float, rgba) -> No
     )
 
 
-def make_container(name: str, shape: CupShape, density: float = 400.0, n: int = 16) -> CompositeObject:
-    """Builds a hollow container (mug, can, jar, glass, bottle) centred on its bounding box.
+def make_container(name: str, shape: CupShape, density: float = 400.0) -> CompositeObject:
+    """Builds a graspable container (mug, can, jar, glass, bottle) centred on its bounding box.
+
+    The body is a solid cylinder (plus the bottle's neck and the mug's handle). Hollow ring walls were
+    measured to fail in Exchange: the Robotiq's closing curl pulls a thin rim up between its finger
+    links, where it jams the release (10/20 handovers vs 18/20 solid; see the issue note).
 
     Args:
         name: Unique object name in the model.
         shape: Its dimensions.
-        density: Material density (kg/m^3) of the walls.
-        n: Boxes per ring.
+        density: Material density (kg/m^3).
 
     Returns:
         A robosuite `CompositeObject` with one free joint.
@@ -131,18 +130,11 @@ def make_container(name: str, shape: CupShape, density: float = 400.0, n: int = 
     d: dict = {}
     h = shape.height
     rgba = NEUTRAL
-    # A box floor: cylinder-box contacts let a wide thin cylinder sink into the table (robosuite notes).
-    side = shape.radius * np.cos(np.pi / 8)
-    _box(d, "floor", (0, 0, -h / 2 + shape.floor / 2), (side * 0.72, side * 0.72, shape.floor / 2), rgba)
-    _cylinder(d, "floorcap", (0, 0, -h / 2 + shape.floor / 2), shape.radius - shape.wall, shape.floor / 2, rgba)
     body_h = h - shape.neck_height
-    _ring(d, "w", shape.radius, shape.radius - shape.wall, -h / 2 + body_h / 2, body_h / 2, n, rgba)
+    _cylinder(d, "body", (0, 0, -h / 2 + body_h / 2), shape.radius, body_h / 2, rgba)
     if shape.neck_radius is not None:
-        # shoulder: a flat annulus closing the body top down to the neck; then the neck tube.
-        z_sh = -h / 2 + body_h - 0.004
-        _ring(d, "sh", shape.radius - shape.wall, shape.neck_radius - 0.004, z_sh, 0.004, n, rgba)
         z_neck = -h / 2 + body_h + shape.neck_height / 2
-        _ring(d, "n", shape.neck_radius, 0.008, z_neck, shape.neck_height / 2, 12, rgba)  # thick: no fingertip fits in
+        _cylinder(d, "neck", (0, 0, z_neck), shape.neck_radius, shape.neck_height / 2, rgba)
     if shape.handle:
         r = shape.radius
         _box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)

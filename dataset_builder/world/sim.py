@@ -30,6 +30,7 @@ GRIPPER_CLOSED_CTRL = 0.8  # Robotiq85 finger_joint range 0..0.8 (0 = open)
 # Joint servo gains (shoulder pan .. wrist 3); torque limits stay robosuite's (150 / 28 Nm).
 SERVO_KP = np.array([2500.0, 2500.0, 1800.0, 600.0, 600.0, 400.0])
 SERVO_KV = np.array([220.0, 220.0, 160.0, 45.0, 45.0, 30.0])
+GRIPPER_KP = 20.0  # robosuite's value; 40 squeezes the hollow ring objects until they pop out
 JOINT_NAMES = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3", "gripper")
 STATE_NAMES = [f"{side}_{j}" for side in ("left", "right") for j in JOINT_NAMES]
 
@@ -169,6 +170,8 @@ class World:
                 m.actuator_gainprm[a, :3] = (kp, 0, 0)
                 m.actuator_biastype[a] = mujoco.mjtBias.mjBIAS_AFFINE
                 m.actuator_biasprm[a, :3] = (0, -kp, -kv)
+            m.actuator_gainprm[arm.grip_act, 0] = GRIPPER_KP
+            m.actuator_biasprm[arm.grip_act, 1] = -GRIPPER_KP
 
     # ----------------------------------------------------------------------------------------- episode
     def reset(self) -> None:
