@@ -16,8 +16,8 @@ from dataset_builder.language.schema import Agent, Color, GraspObject, Location,
 
 # Centre of each named location on the table (world frame, meters), from the robots' point of view:
 # front = away from the robots (+x), left = the robots' left (+y). See dataset_builder.language.schema.
-_X = {"back": -0.11, "mid": 0.0, "front": 0.11}
-_Y = {"right": -0.22, "mid": 0.0, "left": 0.22}
+_X = {"back": -0.13, "mid": -0.03, "front": 0.08}
+_Y = {"right": -0.21, "mid": 0.0, "left": 0.21}
 LOCATION_XY: dict[Location, tuple[float, float]] = {
     Location.CENTER: (_X["mid"], _Y["mid"]),
     Location.FRONT: (_X["front"], _Y["mid"]),

@@ -12,6 +12,9 @@ from dataset_builder.world.scene import object_name
 from policies_free_scripts import pick as pick_expert
 
 LIFTED = 0.10  # success: the object's centre ends at least this far above where it rested
+# The back corner on the other robot's side lies under that robot's parked gripper: a robot never picks
+# from there (measured: 3/40 failures, all of them this case).
+UNREACHABLE = {Agent.LEFT: Location.BOTTOM_RIGHT, Agent.RIGHT: Location.BOTTOM_LEFT}
 
 
 @dataclass
@@ -37,11 +40,13 @@ class PickTask(TaskBase):
     max_steps = 200
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> PickSpec:
-        loc = tuple(Location)[int(rng.integers(len(Location)))]
+        agent = pick_agent(rng)
+        locs = [loc for loc in Location if loc is not UNREACHABLE[agent]]
+        loc = locs[int(rng.integers(len(locs)))]
         xy = location_xy(loc, rng)
         return PickSpec(
             seed=-1,
-            agent=pick_agent(rng),
+            agent=agent,
             object=choices.pick_object(rng),
             color=choices.pick_color(rng),
             location=loc,
