@@ -10,4 +10,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 (lerobot's video encoder): errors only
+os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe threads only burn CPU beside parallel workers
 logging.getLogger("robosuite_logs").addFilter(lambda r: r.levelno >= logging.ERROR)

@@ -1,0 +1,353 @@
+"""Record scripted bimanual episodes into a LeRobotDataset.
+
+    python -m dataset_builder.record --tasks pick,exchange --episodes 20 --root data/robodesc --seed 0
+
+Data flow:
+
+    slot k (0..N-1) --> task = tasks[k % len(tasks)], seed = split offset + base seed + k
+        --> run_episode (world reset, objects placed, expert driven at 20 Hz, success read from the sim)
+        --> failed? retry the slot with seed + ATTEMPT_STRIDE (reported, never written as a success)
+        --> add_frame x T (state, action, front image, tags, captions, seed) --> save_episode
+    --> finalize --> paraphrases as `task_aug` rows in language_persistent --> meta/robodesc.json
+
+Loading it back: `LeRobotDataset("local/robodesc", root="data/robodesc")` (no network needed).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+import numpy as np
+from tqdm import tqdm
+
+from dataset_builder import features as F
+from dataset_builder.language import generate
+from dataset_builder.language.schema import Color, GraspObject, Task
+from dataset_builder.tasks import TASKS, Choices
+
+logger = logging.getLogger(__name__)
+
+CONTROL_HZ = 20
+ATTEMPT_STRIDE = 1_000_000  # retry k of slot s uses seed s + k * stride: disjoint from every first try
+SPLIT_OFFSETS = {"train": 0, "test": 10_000_000}  # disjoint seed ranges per split
+
+
+class RecordError(ValueError):
+    """Bad recorder input; the message names the input and the valid choices."""
+
+
+@dataclass
+class RecordConfig:
+    """Configuration of `python -m dataset_builder.record`.
+
+    Attributes:
+        tasks: Comma-separated tasks to record, balanced round-robin ("all" = every implemented task).
+        episodes: Number of episodes to record in total.
+        root: Dataset folder; default `$HF_LEROBOT_HOME/<repo_id>` (lerobot's default).
+        repo_id: Dataset repository id.
+        seed: Base seed; slot k uses seed `split offset + seed + k`.
+        split: Which seed range: "train" or "test" (disjoint).
+        camera_size: Side of the square front-camera images (pixels).
+        fps: Dataset frame rate; a divisor of the 20 Hz control rate (every 20/fps-th step is kept).
+        objects: Comma-separated graspable objects allowed ("all").
+        colors: Comma-separated colors allowed ("all").
+        max_attempts: Tries per slot (a new seed each) before the slot is reported as skipped.
+    """
+
+    # Comma-separated tasks, e.g. "pick,exchange"; "all" = every implemented task
+    tasks: str = "all"
+    # Total number of episodes
+    episodes: int = 10
+    # Dataset folder (default: $HF_LEROBOT_HOME/<repo_id>)
+    root: str | None = None
+    # Dataset repository id
+    repo_id: str = "local/robodesc"
+    # Base seed: slot k records seed (split offset + seed + k)
+    seed: int = 0
+    # Seed range: train or test
+    split: str = "train"
+    # Front camera image side (pixels)
+    camera_size: int = 128
+    # Dataset fps, a divisor of the 20 Hz control rate
+    fps: int = 10
+    # Comma-separated graspable objects allowed ("all")
+    objects: str = "all"
+    # Comma-separated colors allowed ("all")
+    colors: str = "all"
+    # Tries per episode slot before it is skipped
+    max_attempts: int = 5
+
+    def __post_init__(self):
+        if self.episodes <= 0:
+            raise RecordError(f"--episodes must be a positive number of episodes; got {self.episodes}")
+        if self.split not in SPLIT_OFFSETS:
+            raise RecordError(f"--split must be one of {sorted(SPLIT_OFFSETS)}; got {self.split!r}")
+        if self.fps <= 0 or CONTROL_HZ % self.fps:
+            valid = [f for f in range(1, CONTROL_HZ + 1) if CONTROL_HZ % f == 0]
+            raise RecordError(f"--fps must divide the {CONTROL_HZ} Hz control rate, one of {valid}; got {self.fps}")
+        if not 32 <= self.camera_size <= 1024:
+            raise RecordError(f"--camera_size must be between 32 and 1024 pixels; got {self.camera_size}")
+        if self.max_attempts <= 0:
+            raise RecordError(f"--max_attempts must be positive; got {self.max_attempts}")
+        if self.seed < 0 or self.seed + self.episodes > ATTEMPT_STRIDE:
+            raise RecordError(f"--seed must be in [0, {ATTEMPT_STRIDE - self.episodes}]; got {self.seed}")
+        self.task_list()
+        self.choices()
+
+    def task_list(self) -> list[Task]:
+        """The tasks to record, validated against the implemented ones."""
+        implemented = [t.value for t in TASKS]
+        names = implemented if self.tasks == "all" else [t.strip() for t in self.tasks.split(",") if t.strip()]
+        bad = [n for n in names if n not in implemented]
+        if bad or not names:
+            known = [t.value for t in Task]
+            raise RecordError(
+                f"unknown or unimplemented task(s) {bad or [self.tasks]} in --tasks; implemented: {implemented}"
+                f" (of the thesis' {known})"
+            )
+        return [Task(n) for n in dict.fromkeys(names)]
+
+    def choices(self) -> Choices:
+        """The allowed objects and colors."""
+        return Choices(objects=_parse_enum(self.objects, GraspObject, "--objects"),
+                       colors=_parse_enum(self.colors, Color, "--colors"))
+
+    def dataset_root(self) -> Path:
+        """The dataset folder."""
+        if self.root is not None:
+            return Path(self.root)
+        from lerobot.utils.constants import HF_LEROBOT_HOME
+
+        return HF_LEROBOT_HOME / self.repo_id
+
+    def slot_seed(self, slot: int, attempt: int = 0) -> int:
+        """The seed of try `attempt` of episode slot `slot`."""
+        return SPLIT_OFFSETS[self.split] + self.seed + slot + attempt * ATTEMPT_STRIDE
+
+
+def _parse_enum(text: str, enum, flag: str) -> tuple:
+    if text == "all":
+        return tuple(enum)
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    valid = [e.value for e in enum]
+    bad = [n for n in names if n not in valid]
+    if bad or not names:
+        raise RecordError(f"unknown value(s) {bad or [text]} in {flag}; valid: {valid}")
+    return tuple(enum(n) for n in names)
+
+
+@dataclass
+class RecordSummary:
+    """What a recording run did."""
+
+    root: Path
+    recorded: Counter = field(default_factory=Counter)
+    attempts: Counter = field(default_factory=Counter)
+    failures: list[dict] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)
+    wall_s: float = 0.0
+    resumed_from: int = 0
+
+    def success_rate(self, task: Task) -> float:
+        return self.recorded[task] / self.attempts[task] if self.attempts[task] else float("nan")
+
+    def report(self) -> str:
+        lines = [f"dataset: {self.root}"]
+        for task in sorted(self.attempts, key=lambda t: t.value):
+            lines.append(
+                f"  {task.value:9s} episodes={self.recorded[task]:5d} attempts={self.attempts[task]:5d} "
+                f"success_rate={self.success_rate(task):.3f}"
+            )
+        n = sum(self.recorded.values())
+        lines.append(f"  failures retried: {len(self.failures)}, slots skipped: {len(self.skipped)}")
+        rate = n / self.wall_s * 3600 if self.wall_s else 0.0
+        lines.append(f"  wall time {self.wall_s:.1f} s, {rate:.0f} episodes/hour")
+        return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------- dataset I/O
+def open_dataset(cfg: RecordConfig):
+    """Creates the dataset, or resumes a robodesc dataset recorded with the same settings.
+
+    Returns:
+        (dataset, number of episodes already there).
+
+    Raises:
+        RecordError: The root exists but is not a robodesc dataset, or was recorded with other settings.
+    """
+    from lerobot.configs import RGBEncoderConfig
+    from lerobot.datasets import LeRobotDataset
+
+    root = cfg.dataset_root()
+    prov_path = root / "meta" / F.PROVENANCE_FILE
+    if root.exists() and any(root.iterdir()):
+        if not prov_path.is_file() or not (root / "meta" / "info.json").is_file():
+            raise RecordError(
+                f"--root {root} exists and is not a robodesc dataset (no meta/{F.PROVENANCE_FILE}); "
+                "choose an empty or new folder. Nothing was changed."
+            )
+        prov = json.loads(prov_path.read_text())
+        mine, theirs = _comparable(cfg), _comparable_dict(prov.get("record_config", {}))
+        if mine != theirs:
+            diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
+            raise RecordError(f"--root {root} holds a dataset recorded with other settings {diff} (theirs, yours); "
+                              "use another --root. Nothing was changed.")
+        ds = LeRobotDataset.resume(cfg.repo_id, root=root, video_backend="pyav")
+        return ds, ds.meta.total_episodes
+    if root.exists():
+        root.rmdir()  # an empty folder: LeRobotDataset.create wants to make it itself
+    ds = LeRobotDataset.create(
+        cfg.repo_id,
+        fps=cfg.fps,
+        features=F.features(cfg.camera_size),
+        root=root,
+        robot_type=F.ROBOT_TYPE,
+        use_videos=True,
+        rgb_encoder=RGBEncoderConfig(vcodec=F.CODEC),
+        encoder_threads=1,
+        video_backend="pyav",
+    )
+    write_provenance(root, cfg, episodes_done=0)
+    return ds, 0
+
+
+def _comparable(cfg: RecordConfig) -> dict:
+    return _comparable_dict(vars(cfg))
+
+
+def _comparable_dict(d: dict) -> dict:
+    keys = ("tasks", "seed", "split", "camera_size", "fps", "objects", "colors", "repo_id")
+    return {k: d.get(k) for k in keys}
+
+
+def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int) -> None:
+    """meta/robodesc.json: enough to regenerate any episode from its seed (robomimic-style env meta)."""
+    import importlib.metadata as md
+
+    from dataset_builder.tasks.base import JITTER, LOCATION_XY
+    from dataset_builder.world import sim
+
+    def version(pkg: str) -> str:
+        try:
+            return md.version(pkg)
+        except md.PackageNotFoundError:
+            return "unknown"
+
+    prov = {
+        "format": "robodesc/1",
+        "versions": {p: version(p) for p in ("robodesc", "robosuite", "mujoco", "lerobot", "numpy")},
+        "record_config": vars(cfg) | {"tasks_resolved": [t.value for t in cfg.task_list()]},
+        "seeding": {
+            "slot_seed": "split_offset + seed + slot + attempt * attempt_stride",
+            "split_offsets": SPLIT_OFFSETS,
+            "attempt_stride": ATTEMPT_STRIDE,
+        },
+        "scene": {
+            "control_hz": CONTROL_HZ,
+            "timestep": sim.TIMESTEP,
+            "record_every": CONTROL_HZ // cfg.fps,
+            "locations_xy": {k.value: v for k, v in LOCATION_XY.items()},
+            "location_jitter": JITTER,
+        },
+        "episodes_done": episodes_done,
+        "python": sys.version.split()[0],
+    }
+    path = root / "meta" / F.PROVENANCE_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(prov, indent=2))
+    tmp.replace(path)
+
+
+def write_episode(ds, ep, captions) -> None:
+    """Appends one successful episode to the dataset."""
+    tags = json.dumps(ep.tags, sort_keys=True)
+    caps = json.dumps(captions.paraphrases)
+    seed = np.array([ep.seed], dtype=np.int64)
+    for t in range(len(ep.states)):
+        ds.add_frame({
+            F.OBS_STATE: ep.states[t],
+            F.ACTION: ep.actions[t],
+            F.OBS_IMAGE: ep.frames[t],
+            F.TAGS: tags,
+            F.CAPTIONS: caps,
+            F.SEED: seed,
+            F.TASK: captions.canonical,
+        })
+    ds.save_episode(parallel_encoding=False)
+
+
+# ----------------------------------------------------------------------------------------- main loop
+def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
+    """Records `cfg.episodes` episodes (continuing a partial dataset at the same root)."""
+    from dataset_builder.episode import run_episode
+    from dataset_builder.language_rows import write_task_aug_rows
+    from dataset_builder.world.sim import World
+
+    tasks, choices = cfg.task_list(), cfg.choices()
+    ds, done = open_dataset(cfg)
+    summary = RecordSummary(root=cfg.dataset_root(), resumed_from=done)
+    if done >= cfg.episodes:
+        logger.info("%s already holds %d episodes (asked for %d): nothing to do", summary.root, done, cfg.episodes)
+        ds.finalize()
+        return summary
+    world = World(camera_size=cfg.camera_size)
+    every = CONTROL_HZ // cfg.fps
+    t0 = time.perf_counter()
+    bar = tqdm(total=cfg.episodes, initial=done, desc="recording", unit="ep", disable=not progress)
+    try:
+        for slot in range(done, cfg.episodes):
+            task = tasks[slot % len(tasks)]
+            for attempt in range(cfg.max_attempts):
+                seed = cfg.slot_seed(slot, attempt)
+                ep = run_episode(world, task, seed, choices, record_every=every)
+                summary.attempts[task] += 1
+                if ep.success:
+                    break
+                summary.failures.append({"slot": slot, "task": task.value, "seed": seed, "reason": ep.reason})
+                logger.warning("slot %d %s seed %d failed: %s", slot, task.value, seed, ep.reason)
+            else:
+                summary.skipped.append(slot)
+                continue
+            write_episode(ds, ep, generate(ep.tags, seed=ep.seed))
+            summary.recorded[task] += 1
+            bar.update(1)
+            rates = {t.value[:4]: f"{summary.success_rate(t):.2f}" for t in summary.attempts}
+            bar.set_postfix(success=rates)
+    finally:
+        bar.close()
+        ds.finalize()
+        world.close()
+        total = ds.meta.total_episodes
+        write_provenance(summary.root, cfg, episodes_done=total)
+    write_task_aug_rows(summary.root)
+    summary.wall_s = time.perf_counter() - t0
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point: records, prints the summary and how to load the dataset."""
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        cfg = draccus.parse(RecordConfig, args=argv)
+        summary = record(cfg)
+    except RecordError as e:
+        print(f"error: {e}", file=sys.stderr)  # noqa: T201
+        return 2
+    print(summary.report())  # noqa: T201
+    print(  # noqa: T201
+        f"load it with:\n  from lerobot.datasets import LeRobotDataset\n"
+        f"  ds = LeRobotDataset({cfg.repo_id!r}, root={str(summary.root)!r})"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
