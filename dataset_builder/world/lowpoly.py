@@ -2,8 +2,8 @@
 
 The UR5e visual OBJs hold ~341k triangles for two arms; at 128 px the renderer's cost is dominated by
 that geometry (../shared/notes/robosuite-1.5.1.md, "Rendering": ~180 ms -> ~50 ms per frame). Only
-meshes whose name marks them as visual ("vis") are decimated: collision meshes, hence physics, are
-untouched. Decimation is deterministic and the cached copies are keyed by the source file's content, so
+meshes that no colliding geom uses are decimated (the arms' visual OBJs, the pedestals): collision
+meshes, hence physics, are untouched. Decimation is deterministic and the cached copies are keyed by the source file's content, so
 every process renders the same pixels.
 """
 
@@ -23,6 +23,7 @@ logger = logging.getLogger(__name__)
 KEEP_FRACTION = 0.06
 MIN_FACES = 200
 _MESH_TAG = re.compile(r"<mesh\b[^>]*>")
+_GEOM_TAG = re.compile(r"<geom\b[^>]*>")
 _ATTR = re.compile(r'(\w+)="([^"]*)"')
 
 
@@ -93,14 +94,27 @@ def decimated_copy(src: Path, keep: float = KEEP_FRACTION) -> Path:
     return out
 
 
+def visual_mesh_names(xml: str) -> set[str]:
+    """Meshes referenced only by visual geoms (group 1, no collisions), never by a colliding geom."""
+    visual, colliding = set(), set()
+    for tag in _GEOM_TAG.findall(xml):
+        attrs = dict(_ATTR.findall(tag))
+        if "mesh" not in attrs:
+            continue
+        is_visual = attrs.get("group") == "1" or (attrs.get("contype") == "0" and attrs.get("conaffinity") == "0")
+        (visual if is_visual else colliding).add(attrs["mesh"])
+    return visual - colliding
+
+
 def decimate_meshes(xml: str, keep: float = KEEP_FRACTION) -> str:
     """Rewrites an MJCF string so that its visual meshes point at decimated cached copies."""
+    visual = visual_mesh_names(xml)
 
     def swap(match: re.Match) -> str:
         tag = match.group(0)
         attrs = dict(_ATTR.findall(tag))
         name, file = attrs.get("name", ""), attrs.get("file", "")
-        if "vis" not in name and "vis" not in Path(file).stem:
+        if name not in visual:
             return tag
         src = Path(file)
         if not src.is_file():

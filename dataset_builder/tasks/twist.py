@@ -1,0 +1,96 @@
+"""Twist: one robot holds the jar from the side, the other grasps the jar lid and turns it.
+
+Success is read from the simulator: the lid's hinge (relative to the jar by construction) turned by at
+least `MIN_TURN`, the holder still holds the jar with both fingers, the jar itself did not turn in its
+grasp by more than `MAX_JAR_YAW` and stands roughly upright.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dataset_builder.language.schema import Agent, Lid, Task
+from dataset_builder.tasks.base import Choices, EpisodeSpec, TaskBase, pick_agent
+from policies_free_scripts import twist as twist_expert
+from policies_free_scripts.common import other
+
+JAR = "twist_jar"
+MIN_TURN = np.deg2rad(60.0)  # lid turned relative to the jar by at least this much
+MAX_JAR_YAW = np.deg2rad(10.0)  # the jar's own heading change (it is held, so it must not spin)
+MAX_JAR_TILT = np.deg2rad(25.0)
+# Jar spawn region (world frame) when the LEFT robot holds it; mirrored in y for the right robot.
+# The jar stands on the holder's half, within reach of both (notes: x in [0, .08], y in [0, .10]).
+X_RANGE = (0.0, 0.08)
+Y_RANGE = (0.0, 0.10)
+
+
+@dataclass
+class TwistSpec(EpisodeSpec):
+    """One Twist episode (agent = the robot turning the lid; the other one holds the jar)."""
+
+    agent: Agent
+    xy: tuple[float, float] = (0.0, 0.0)
+    yaw: float = 0.0
+    lid_offset: float = 0.07  # lid centre above the jar body's centre (objects.make_twist_jar)
+
+    @property
+    def holder(self) -> Agent:
+        return other(self.agent)
+
+    @property
+    def body(self) -> str:
+        return JAR
+
+
+def _yaw(R: np.ndarray) -> float:
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def _tilt(R: np.ndarray) -> float:
+    return float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+
+
+class TwistTask(TaskBase):
+    """Twist (Table 4.1: action, agent, object = jar lid)."""
+
+    name = Task.TWIST
+    max_steps = 330
+
+    def sample(self, rng: np.random.Generator, choices: Choices) -> TwistSpec:
+        agent = pick_agent(rng)
+        sign = 1.0 if other(agent) is Agent.LEFT else -1.0
+        x = rng.uniform(*X_RANGE)
+        y = sign * rng.uniform(*Y_RANGE)
+        return TwistSpec(seed=-1, agent=agent, xy=(float(x), float(y)), yaw=float(rng.uniform(-np.pi, np.pi)))
+
+    def reset_internal(self, world, spec: TwistSpec, rng: np.random.Generator) -> None:
+        world.place(JAR, spec.xy, spec.yaw)
+        world.d.qpos[world.lid_hinge_qpos] = 0.0
+        self._yaw0 = None
+
+    def expert(self, world, spec: TwistSpec):
+        self._yaw0 = _yaw(world.pose(JAR)[1])
+        return twist_expert.expert(world, spec)
+
+    def lid_angle(self, world) -> float:
+        """The lid's turn relative to the jar (rad), the hinge's angle."""
+        return float(world.d.qpos[world.lid_hinge_qpos])
+
+    def check_success(self, world, spec: TwistSpec) -> tuple[bool, str]:
+        turn = abs(self.lid_angle(world))
+        _, R = world.pose(JAR)
+        jar_turn = abs((_yaw(R) - (self._yaw0 or 0.0) + np.pi) % (2 * np.pi) - np.pi)
+        if turn < MIN_TURN:
+            return False, f"lid turned only {np.rad2deg(turn):.0f} deg relative to the jar"
+        if not world.holds(spec.holder, JAR):
+            return False, f"the holder ({spec.holder.value}) no longer holds the jar"
+        if jar_turn > MAX_JAR_YAW:
+            return False, f"the jar itself turned {np.rad2deg(jar_turn):.0f} deg in the holder's grasp"
+        if _tilt(R) > MAX_JAR_TILT:
+            return False, f"the jar tilted {np.rad2deg(_tilt(R)):.0f} deg in the holder's grasp"
+        return True, f"lid turned {np.rad2deg(turn):.0f} deg while the jar stayed held"
+
+    def tags(self, world, spec: TwistSpec) -> dict[str, str]:
+        return self._validated({"agent": spec.agent, "object": Lid.JAR_LID})

@@ -1,0 +1,56 @@
+"""Twist: the holder grasps the jar from the side, the twister grasps the lid top-down and turns it.
+
+Follows ../shared/notes/bimanual-experts.md ("Twist", 10/10 there): the holder approaches along +x (away
+from the robots) at mid-jar height with its fingers closing along world y, on the collision-free
+"wrist up" IK branch (multi-seed IK); the twister is planned on the *measured* lid position after the
+holder has closed (its fingers push the jar by a few mm), grasps the lid top-down and turns only
+wrist_3, whose axis is then the tool axis and passes through the hinge axis. The two grippers never
+share a height band: the holder's palm tops out ~4 cm above mid-jar, the twister's fingertips stay on the
+lid, 6 cm above it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dataset_builder.world.ik import grip_rotation
+from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion
+
+X = np.array([1.0, 0.0, 0.0])
+Y = np.array([0.0, 1.0, 0.0])
+TWIST_ANGLE = np.deg2rad(95.0)  # wrist_3 turn commanded to the twister (success needs >= 60 deg of lid)
+TWIST_STEPS = 50
+LID_GRIP_DEPTH = 0.004  # twister grip site below the lid centre (pads then cover the 2 cm lid)
+
+
+def expert(world, spec) -> Actions:
+    """Scripted Twist for a `dataset_builder.tasks.twist.TwistSpec`."""
+    mo = Motion(world)
+    holder, twister = spec.holder, spec.agent
+    body = spec.body
+    pos, _ = world.pose(body)
+    R_side = grip_rotation(X, Y)
+    # 1. holder: pre-grasp 13 cm back and 5 cm up, 7 cm back, then onto the jar's middle
+    yield from mo.to_pose(holder, pos + (-0.13, 0.0, 0.05), R_side, 40, best=True)
+    yield from mo.to_pose(holder, pos + (-0.07, 0.0, 0.0), R_side, 20)
+    yield from mo.to_pose(holder, pos, R_side, 20)
+    yield from mo.grip(holder, CLOSED, 15)
+    # 2. twister: re-planned on the lid where it is now
+    lid = world.lid_pos(body) if hasattr(world, "lid_pos") else None
+    if lid is None:
+        lid = world.pose(body)[0] + world.pose(body)[1] @ np.array([0.0, 0.0, spec.lid_offset])
+    R_top = mo.top_down(0.0)
+    yield from mo.to_pose(twister, lid + (0, 0, 0.10), R_top, 40, best=True)
+    yield from mo.to_pose(twister, lid - (0, 0, LID_GRIP_DEPTH), R_top, 25)
+    yield from mo.grip(twister, CLOSED, 15)
+    # 3. turn wrist_3 only (the tool axis is the lid's axis)
+    q = mo.q[twister].copy()
+    q[5] += TWIST_ANGLE
+    yield from mo.move({twister: q}, TWIST_STEPS)
+    yield from mo.hold(5)
+    # 4. let go of the lid and rise straight up, slowly at first
+    yield from mo.grip(twister, OPEN, 20)
+    p, R = world.site_pose(twister)
+    yield from mo.to_pose(twister, p + (0, 0, 0.02), R, 15)
+    yield from mo.to_pose(twister, p + (0, 0, 0.10), R, 20)
+    yield from mo.hold(10)

@@ -1,0 +1,156 @@
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dataset_builder.language.schema import Agent, Color, Task, validate_tags
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module")
+def world():
+    from dataset_builder.world.sim import World
+
+    w = World()
+    yield w
+    w.close()
+
+
+def test_state_is_left_arm_first_with_named_gripper_opening(world):
+    from dataset_builder.world.sim import STATE_NAMES
+
+    world.reset()
+    s = world.state()
+    assert s.shape == (14,) and s.dtype == np.float32
+    assert STATE_NAMES[0] == "left_shoulder_pan" and STATE_NAMES[7] == "right_shoulder_pan"
+    np.testing.assert_allclose(s[:6], world.d.qpos[world.arms[Agent.LEFT].qpos], atol=1e-6)
+    np.testing.assert_allclose(s[7:13], world.d.qpos[world.arms[Agent.RIGHT].qpos], atol=1e-6)
+    assert s[6] == pytest.approx(1.0, abs=0.05) and s[13] == pytest.approx(1.0, abs=0.05)  # open at reset
+
+
+def test_left_robot_is_at_plus_y(world):
+    world.reset()
+    left, _ = world.site_pose(Agent.LEFT)
+    right, _ = world.site_pose(Agent.RIGHT)
+    assert left[1] > 0.2 and right[1] < -0.2
+
+
+def test_every_thesis_object_is_in_the_model(world):
+    names = set(world.bodies)
+    for kind in ("mug", "soda_can", "jar", "glass", "bottle", "big_circular_bowl", "small_circular_bowl",
+                 "big_square_bowl", "small_square_bowl", "twist_jar", "saucepan", "saucepan_lid"):
+        assert kind in names
+    assert world.particles, "pour needs particles"
+
+
+def test_place_color_and_park(world):
+    from dataset_builder.world.sim import COLOR_RGBA
+
+    world.reset()
+    assert world.pose("mug")[0][2] < 0  # parked below the floor
+    world.place("mug", (0.0, 0.1), 0.0, Color.BLUE)
+    world.step(world.state(), n=5)
+    pos, _ = world.pose("mug")
+    assert pos[2] > 0.8 and abs(pos[1] - 0.1) < 0.01  # resting on the table
+    vis = world.body("mug").visual_geoms
+    np.testing.assert_allclose(world.m.geom_rgba[vis[0]], COLOR_RGBA[Color.BLUE])
+    world.reset()
+    assert world.pose("mug")[0][2] < 0
+
+
+def test_render_shows_a_placed_object(world):
+    world.reset()
+    empty = world.render().astype(int)
+    world.place("mug", (0.0, 0.0), 0.0, Color.RED)
+    world.step(world.state(), n=2)
+    img = world.render().astype(int)
+    assert img.shape == (128, 128, 3)
+    changed = np.abs(img - empty).sum(-1) > 60
+    assert changed.sum() > 10, "the red mug should change some pixels"
+    redish = (img[..., 0] > 120) & (img[..., 1] < 80) & (img[..., 2] < 80)
+    assert redish.sum() > 5
+
+
+def test_visual_meshes_are_decimated_collision_meshes_untouched(world):
+    from dataset_builder.world.lowpoly import visual_mesh_names
+    from dataset_builder.world.scene import BimanualTable
+
+    full = BimanualTable(lowpoly=False)
+    try:
+        m_full = full.sim.model._model
+        vis = visual_mesh_names(full.model.get_xml())
+        assert vis, "the robots have visual-only meshes"
+
+        def faces(m, names):
+            return sum(int(m.mesh_facenum[i]) for i in range(m.nmesh) if m.mesh(i).name in names)
+
+        col = {m_full.mesh(i).name for i in range(m_full.nmesh)} - vis
+        assert faces(world.m, vis) < 0.5 * faces(m_full, vis)
+        assert faces(world.m, col) == faces(m_full, col)  # physics geometry unchanged
+    finally:
+        full.close()
+
+
+@pytest.mark.parametrize("task", [Task.PICK, Task.EXCHANGE])
+def test_expert_succeeds_and_tags_are_valid(world, task):
+    from dataset_builder.episode import run_episode
+
+    for seed in (11, 12):
+        ep = run_episode(world, task, seed, render=False)
+        assert ep.success, ep.reason
+        assert validate_tags(ep.tags) == ep.tags and ep.tags["task"] == task.value
+        assert ep.states.shape == ep.actions.shape and ep.states.shape[1] == 14
+
+
+def test_failure_is_detected_from_the_simulator(world, monkeypatch):
+    """An expert whose gripper never closes must be reported as failed."""
+    from dataset_builder.episode import run_episode
+    from dataset_builder.tasks.pick import PickTask
+    from policies_free_scripts import pick as pick_expert
+    from policies_free_scripts.common import Motion
+
+    def lazy(world, spec):
+        mo = Motion(world)
+        yield from mo.hold(20)
+
+    monkeypatch.setattr(pick_expert, "expert", lazy)
+    ep = run_episode(world, Task.PICK, 11, render=False)
+    assert not ep.success and "above its rest height" in ep.reason and ep.tags == {}
+    assert PickTask().name is Task.PICK
+
+
+_DIGEST = """
+import hashlib, sys, numpy as np
+from dataset_builder.world.sim import World
+from dataset_builder.episode import run_episode
+w = World()
+h = hashlib.sha256()
+for task, seed in (("pick", 3), ("exchange", 4)):
+    ep = run_episode(w, task, seed, record_every=4, render=True)
+    for a in (ep.states, ep.actions, ep.frames, np.frombuffer(w.d.qpos.tobytes(), np.uint8)):
+        h.update(np.ascontiguousarray(a).tobytes())
+print(h.hexdigest())
+"""
+
+
+@pytest.mark.slow
+def test_same_seed_gives_bitwise_identical_episodes_across_processes():
+    digests = [
+        subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True).stdout.split()[-1]
+        for _ in range(2)
+    ]
+    assert digests[0] == digests[1]
+    assert len(digests[0]) == 64
+
+
+def test_different_seeds_differ(world):
+    from dataset_builder.episode import run_episode
+
+    a = run_episode(world, Task.PICK, 1, render=False)
+    b = run_episode(world, Task.PICK, 2, render=False)
+    assert json.dumps(a.spec.to_dict()) != json.dumps(b.spec.to_dict())
+    assert hashlib.sha1(a.states.tobytes()).digest() != hashlib.sha1(b.states.tobytes()).digest()
