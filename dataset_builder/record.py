@@ -132,6 +132,19 @@ class RecordConfig:
         return SPLIT_OFFSETS[self.split] + self.seed + slot + attempt * ATTEMPT_STRIDE
 
 
+def parse_config(cls, argv: list[str] | None):
+    """draccus parsing that surfaces our own validation errors instead of draccus' generic wrapper."""
+    try:
+        return draccus.parse(cls, args=argv)
+    except draccus.utils.ParsingError as e:
+        cause = e.__cause__
+        while cause is not None and not isinstance(cause, RecordError):
+            cause = cause.__cause__
+        if cause is not None:
+            raise cause from None
+        raise RecordError(str(e)) from None
+
+
 def _parse_enum(text: str, enum, flag: str) -> tuple:
     if text == "all":
         return tuple(enum)
@@ -271,8 +284,12 @@ def write_episode(ds, ep, captions) -> None:
     tags = json.dumps(ep.tags, sort_keys=True)
     caps = json.dumps(captions.paraphrases)
     seed = np.array([ep.seed], dtype=np.int64)
+    # A resumed dataset already declares lerobot's language columns; they are filled after finalize()
+    # (lerobot drops values given at record time), so frames carry None for them.
+    language = {k: None for k in ds.features if ds.features[k]["dtype"] == "language"}
     for t in range(len(ep.states)):
         ds.add_frame({
+            **language,
             F.OBS_STATE: ep.states[t],
             F.ACTION: ep.actions[t],
             F.OBS_IMAGE: ep.frames[t],
@@ -336,7 +353,7 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point: records, prints the summary and how to load the dataset."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
-        cfg = draccus.parse(RecordConfig, args=argv)
+        cfg = parse_config(RecordConfig, argv)
         summary = record(cfg)
     except RecordError as e:
         print(f"error: {e}", file=sys.stderr)  # noqa: T201

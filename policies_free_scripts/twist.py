@@ -20,6 +20,7 @@ X = np.array([1.0, 0.0, 0.0])
 Y = np.array([0.0, 1.0, 0.0])
 TWIST_ANGLE = np.deg2rad(95.0)  # wrist_3 turn commanded to the twister (success needs >= 60 deg of lid)
 TWIST_STEPS = 50
+LID_BODY = "twist_jar_lid_main"  # the lid's body in the compiled model (robosuite naming)
 LID_GRIP_DEPTH = 0.004  # twister grip site below the lid centre (pads then cover the 2 cm lid)
 
 
@@ -36,9 +37,7 @@ def expert(world, spec) -> Actions:
     yield from mo.to_pose(holder, pos, R_side, 20)
     yield from mo.grip(holder, CLOSED, 15)
     # 2. twister: re-planned on the lid where it is now
-    lid = world.lid_pos(body) if hasattr(world, "lid_pos") else None
-    if lid is None:
-        lid = world.pose(body)[0] + world.pose(body)[1] @ np.array([0.0, 0.0, spec.lid_offset])
+    lid = world.d.xpos[world.m.body(LID_BODY).id].copy()
     R_top = mo.top_down(0.0)
     yield from mo.to_pose(twister, lid + (0, 0, 0.10), R_top, 40, best=True)
     yield from mo.to_pose(twister, lid - (0, 0, LID_GRIP_DEPTH), R_top, 25)

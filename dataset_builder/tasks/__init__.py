@@ -4,10 +4,12 @@ from dataset_builder.language.schema import Task
 from dataset_builder.tasks.base import Choices, EpisodeSpec, TaskBase
 from dataset_builder.tasks.exchange import ExchangeTask
 from dataset_builder.tasks.pick import PickTask
+from dataset_builder.tasks.twist import TwistTask
 
 TASKS: dict[Task, type[TaskBase]] = {
     Task.PICK: PickTask,
     Task.EXCHANGE: ExchangeTask,
+    Task.TWIST: TwistTask,
 }
 
 __all__ = ["TASKS", "Choices", "EpisodeSpec", "TaskBase"]

@@ -33,7 +33,6 @@ class TwistSpec(EpisodeSpec):
     agent: Agent
     xy: tuple[float, float] = (0.0, 0.0)
     yaw: float = 0.0
-    lid_offset: float = 0.07  # lid centre above the jar body's centre (objects.make_twist_jar)
 
     @property
     def holder(self) -> Agent:
@@ -91,6 +90,11 @@ class TwistTask(TaskBase):
         if _tilt(R) > MAX_JAR_TILT:
             return False, f"the jar tilted {np.rad2deg(_tilt(R)):.0f} deg in the holder's grasp"
         return True, f"lid turned {np.rad2deg(turn):.0f} deg while the jar stayed held"
+
+    def debug(self, world, spec):
+        _, R = world.pose(JAR)
+        return (round(np.rad2deg(self.lid_angle(world)), 1), world.holds(spec.holder, JAR),
+                round(np.rad2deg(_tilt(R)), 1), world.pose(JAR)[0].round(3).tolist())
 
     def tags(self, world, spec: TwistSpec) -> dict[str, str]:
         return self._validated({"agent": spec.agent, "object": Lid.JAR_LID})

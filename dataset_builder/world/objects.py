@@ -170,6 +170,9 @@ def make_bowl(name: str, bowl: Bowl, density: float = 600.0) -> CompositeObject:
     )
 
 
+TWIST_LID_OFFSET = 0.07  # lid centre above the twist jar's body centre
+
+
 def make_twist_jar(name: str) -> CompositeBodyObject:
     """The jar of Twist: a solid body (fingertips tunnel through thin walls) and a lid on a z hinge.
 
@@ -182,10 +185,10 @@ def make_twist_jar(name: str) -> CompositeBodyObject:
     lid = CylinderObject(
         name="lid", size=(0.034, 0.01), rgba=NEUTRAL, friction=GRASP_FRICTION, density=400, joints=None
     )
-    return CompositeBodyObject(
+    jar = CompositeBodyObject(
         name=name,
         objects=[body, lid],
-        object_locations=[(0, 0, 0), (0, 0, 0.07)],
+        object_locations=[(0, 0, 0), (0, 0, TWIST_LID_OFFSET)],
         body_joints={
             lid.root_body: [
                 {"name": "lid_hinge", "type": "hinge", "axis": "0 0 1", "damping": "0.02", "frictionloss": "0.02"}
@@ -193,6 +196,12 @@ def make_twist_jar(name: str) -> CompositeBodyObject:
         },
         total_size=(0.034, 0.034, 0.08),
     )
+    # Torsional friction on the collision geoms (condim 4, like every held object): without it the jar
+    # pivots freely about the holder's pad line when the twister lets go of the lid.
+    for geom in jar.get_obj().iter("geom"):
+        if geom.get("group") == "0":
+            geom.set("condim", str(GRASP_CONDIM))
+    return jar
 
 
 def make_saucepan(name: str) -> CompositeObject:

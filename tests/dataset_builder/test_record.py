@@ -1,0 +1,151 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from dataset_builder import features as F
+from dataset_builder.language import parse
+from dataset_builder.record import RecordConfig, RecordError, main, record
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rec") / "ds"
+    cfg = RecordConfig(tasks="pick,exchange", episodes=3, root=str(root), seed=5, fps=10)
+    summary = record(cfg, progress=False)
+    return cfg, root, summary
+
+
+def _load(root, repo_id="local/robodesc"):
+    from lerobot.datasets import LeRobotDataset
+
+    return LeRobotDataset(repo_id, root=root, video_backend="pyav")
+
+
+def test_dataset_loads_offline_with_the_schema(recorded):
+    cfg, root, summary = recorded
+    ds = _load(root)
+    assert ds.meta.total_episodes == 3 and ds.fps == 10
+    assert summary.recorded["pick"] == 2 and summary.recorded["exchange"] == 1
+    feats = ds.meta.features
+    for key in F.REQUIRED_KEYS:
+        assert key in feats, key
+    assert feats[F.OBS_STATE]["names"][0] == "left_shoulder_pan" and feats[F.OBS_STATE]["shape"] == (14,)
+    assert feats[F.OBS_IMAGE]["shape"] == (128, 128, 3)
+    assert ds.meta.info["robot_type"] == F.ROBOT_TYPE
+    item = ds[0]
+    assert tuple(item[F.OBS_IMAGE].shape) == (3, 128, 128)
+    assert float(item[F.OBS_IMAGE].std()) > 0.01  # a real picture, not a blank frame
+
+
+def test_each_episode_carries_tags_captions_seed_and_task_aug_rows(recorded):
+    cfg, root, _ = recorded
+    ds = _load(root)
+    seeds = []
+    for e in range(ds.meta.total_episodes):
+        ep = ds.meta.episodes[e]
+        first = ds[int(ep["dataset_from_index"])]
+        last = ds[int(ep["dataset_to_index"]) - 1]
+        tags = json.loads(first[F.TAGS])
+        caps = json.loads(first[F.CAPTIONS])
+        assert tags == json.loads(last[F.TAGS])
+        assert len(caps) == 4 and len(set(caps)) == 4
+        task = tags["task"]
+        assert parse(first[F.TASK], task=task) == tags  # the canonical sentence
+        for c in caps:
+            assert parse(c, task=task) == tags
+        rows = first[F.LANGUAGE_PERSISTENT]
+        assert [r["content"] for r in rows if r["style"] == "task_aug"] == caps
+        seeds.append(int(first[F.SEED]))
+    assert seeds == [cfg.slot_seed(k) for k in range(3)]  # no failures: consecutive seeds, in order
+
+
+def test_provenance_regenerates_an_episode(recorded):
+    from dataset_builder.episode import run_episode
+    from dataset_builder.world.sim import World
+
+    cfg, root, _ = recorded
+    prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
+    assert prov["versions"]["robosuite"] == "1.5.1" and prov["episodes_done"] == 3
+    ds = _load(root)
+    ep0 = ds.meta.episodes[0]
+    first = ds[int(ep0["dataset_from_index"])]
+    tags = json.loads(first[F.TAGS])
+    w = World()
+    try:
+        again = run_episode(w, tags["task"], int(first[F.SEED]), record_every=prov["scene"]["record_every"],
+                            render=False)
+    finally:
+        w.close()
+    assert again.tags == tags and len(again.states) == int(ep0["length"])
+    states = ds.hf_dataset.select_columns([F.OBS_STATE])[: int(ep0["length"])][F.OBS_STATE]
+    assert float(abs(again.states[-1] - states[-1].numpy()).max()) == 0.0
+
+
+def test_rerun_resumes_to_exactly_n_episodes(recorded, tmp_path):
+    import shutil
+
+    cfg, root, _ = recorded
+    copy = tmp_path / "ds"
+    shutil.copytree(root, copy)
+    more = RecordConfig(tasks="pick,exchange", episodes=4, root=str(copy), seed=5, fps=10)
+    summary = record(more, progress=False)
+    assert summary.resumed_from == 3 and sum(summary.recorded.values()) == 1
+    ds = _load(copy)
+    assert ds.meta.total_episodes == 4
+    seeds = [int(ds[int(ds.meta.episodes[e]["dataset_from_index"])][F.SEED]) for e in range(4)]
+    assert seeds == [more.slot_seed(k) for k in range(4)]
+    # asking again for 4 records nothing
+    assert sum(record(more, progress=False).recorded.values()) == 0
+
+
+def test_existing_dataset_with_other_settings_is_refused(recorded):
+    _, root, _ = recorded
+    with pytest.raises(RecordError, match="other settings"):
+        record(RecordConfig(tasks="pick", episodes=5, root=str(root), seed=5), progress=False)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"tasks": "pick,fly"}, "fly"),
+        ({"objects": "mug,teapot"}, "teapot"),
+        ({"colors": "purple"}, "purple"),
+        ({"episodes": 0}, "--episodes"),
+        ({"episodes": -3}, "--episodes"),
+        ({"fps": 7}, "--fps"),
+        ({"split": "val"}, "--split"),
+    ],
+)
+def test_bad_config_names_the_input_and_lists_valid_values(kwargs, message):
+    with pytest.raises(RecordError, match=message) as err:
+        RecordConfig(**kwargs)
+    if "tasks" in kwargs:
+        assert "pick" in str(err.value) and "exchange" in str(err.value)
+    if "colors" in kwargs:
+        assert "turquoise" in str(err.value)
+
+
+def test_non_dataset_root_is_not_touched(tmp_path):
+    root = tmp_path / "mine"
+    root.mkdir()
+    (root / "precious.txt").write_text("keep me")
+    with pytest.raises(RecordError, match="not a robodesc dataset"):
+        record(RecordConfig(episodes=1, root=str(root), tasks="pick"), progress=False)
+    assert (root / "precious.txt").read_text() == "keep me" and sorted(p.name for p in root.iterdir()) == [
+        "precious.txt"
+    ]
+
+
+def test_cli_exit_code_and_message_on_bad_input(tmp_path, capsys):
+    assert main(["--tasks", "pick,fly", "--episodes", "1", "--root", str(tmp_path / "x")]) == 2
+    assert "fly" in capsys.readouterr().err
+    proc = subprocess.run(
+        [sys.executable, "-m", "dataset_builder.record", "--episodes", "0", "--root", str(tmp_path / "y")],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 2 and "--episodes" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "y").exists()
