@@ -18,6 +18,33 @@ from policies_free_scripts.common import PlanningError
 SETTLE_STEPS = 5  # objects settle on the table before the expert looks at them
 
 
+class WorldPool:
+    """One compiled world per distinct task scene, built on first use and kept for the process.
+
+    Args:
+        camera_size: Front-camera image side.
+    """
+
+    def __init__(self, camera_size: int = 128):
+        self.camera_size = camera_size
+        self._worlds: dict[tuple, object] = {}
+
+    def get(self, task: Task | str):
+        """The world for `task` (its objects and particles only)."""
+        from dataset_builder.world.sim import World
+
+        impl = TASKS[Task(task)]
+        key = (tuple(sorted(impl.objects)), impl.n_particles)
+        if key not in self._worlds:
+            self._worlds[key] = World(camera_size=self.camera_size, include=key[0] or None, n_particles=key[1])
+        return self._worlds[key]
+
+    def close(self) -> None:
+        for w in self._worlds.values():
+            w.close()
+        self._worlds.clear()
+
+
 @dataclass
 class Episode:
     """What one episode produced.

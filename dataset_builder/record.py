@@ -304,9 +304,8 @@ def write_episode(ds, ep, captions) -> None:
 # ----------------------------------------------------------------------------------------- main loop
 def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
     """Records `cfg.episodes` episodes (continuing a partial dataset at the same root)."""
-    from dataset_builder.episode import run_episode
+    from dataset_builder.episode import WorldPool, run_episode
     from dataset_builder.language_rows import write_task_aug_rows
-    from dataset_builder.world.sim import World
 
     tasks, choices = cfg.task_list(), cfg.choices()
     ds, done = open_dataset(cfg)
@@ -315,7 +314,7 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
         logger.info("%s already holds %d episodes (asked for %d): nothing to do", summary.root, done, cfg.episodes)
         ds.finalize()
         return summary
-    world = World(camera_size=cfg.camera_size)
+    worlds = WorldPool(camera_size=cfg.camera_size)
     every = CONTROL_HZ // cfg.fps
     t0 = time.perf_counter()
     bar = tqdm(total=cfg.episodes, initial=done, desc="recording", unit="ep", disable=not progress)
@@ -324,7 +323,7 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
             task = tasks[slot % len(tasks)]
             for attempt in range(cfg.max_attempts):
                 seed = cfg.slot_seed(slot, attempt)
-                ep = run_episode(world, task, seed, choices, record_every=every)
+                ep = run_episode(worlds.get(task), task, seed, choices, record_every=every)
                 summary.attempts[task] += 1
                 if ep.success:
                     break
@@ -341,7 +340,7 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
     finally:
         bar.close()
         ds.finalize()
-        world.close()
+        worlds.close()
         total = ds.meta.total_episodes
         write_provenance(summary.root, cfg, episodes_done=total)
     write_task_aug_rows(summary.root)

@@ -14,6 +14,8 @@ import numpy as np
 
 from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task, validate_tags
 
+GRASPABLE = tuple(o.value.replace(" ", "_") for o in GraspObject)  # model names of the five containers
+
 # Centre of each named location on the table (world frame, meters), from the robots' point of view:
 # front = away from the robots (+x), left = the robots' left (+y). See dataset_builder.language.schema.
 _X = {"back": -0.13, "mid": -0.03, "front": 0.08}
@@ -90,6 +92,9 @@ class TaskBase:
 
     name: Task
     max_steps: int = 600
+    # Model names of the objects the task's world compiles (World(include=...)), and its particles.
+    objects: tuple[str, ...] = ()
+    n_particles: int = 0
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> EpisodeSpec:
         """Draws the episode's random choices."""

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task
-from dataset_builder.tasks.base import YAW_RANGE, Choices, EpisodeSpec, TaskBase, location_xy, pick_agent
+from dataset_builder.tasks.base import GRASPABLE, YAW_RANGE, Choices, EpisodeSpec, TaskBase, location_xy, pick_agent
 from dataset_builder.world.scene import object_name
 from policies_free_scripts import exchange as exchange_expert
 from policies_free_scripts.common import other
@@ -40,6 +40,7 @@ class ExchangeTask(TaskBase):
 
     name = Task.EXCHANGE
     max_steps = 420
+    objects = GRASPABLE
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> ExchangeSpec:
         giver = pick_agent(rng)

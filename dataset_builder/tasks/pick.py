@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task
-from dataset_builder.tasks.base import YAW_RANGE, Choices, EpisodeSpec, TaskBase, location_xy, pick_agent
+from dataset_builder.tasks.base import GRASPABLE, YAW_RANGE, Choices, EpisodeSpec, TaskBase, location_xy, pick_agent
 from dataset_builder.world.scene import object_name
 from policies_free_scripts import pick as pick_expert
 
@@ -38,6 +38,7 @@ class PickTask(TaskBase):
 
     name = Task.PICK
     max_steps = 200
+    objects = GRASPABLE
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> PickSpec:
         agent = pick_agent(rng)

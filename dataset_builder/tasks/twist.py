@@ -20,10 +20,14 @@ JAR = "twist_jar"
 MIN_TURN = np.deg2rad(60.0)  # lid turned relative to the jar by at least this much
 MAX_JAR_YAW = np.deg2rad(10.0)  # the jar's own heading change (it is held, so it must not spin)
 MAX_JAR_TILT = np.deg2rad(25.0)
-# Jar spawn region (world frame) when the LEFT robot holds it; mirrored in y for the right robot.
-# The jar stands on the holder's half, within reach of both (notes: x in [0, .08], y in [0, .10]).
-X_RANGE = (0.0, 0.08)
-Y_RANGE = (0.0, 0.10)
+# Jar spawn region (world frame) per holder. The two UR5e are identical copies, not mirror images, so the
+# regions are not mirrored either: with the right robot holding, the left twister's forearm passes over
+# the holder's upper arm unless the jar stands at y >~ 0.02 (IK + collision map over x, y in 2 cm steps;
+# /tmp-free reproduction in tests/sim/test_tasks_twist_open_pour.py::test_twist_regions_are_collision_free).
+SPAWN: dict[Agent, tuple[tuple[float, float], tuple[float, float]]] = {  # holder -> (x range, y range)
+    Agent.LEFT: ((0.0, 0.10), (0.0, 0.10)),
+    Agent.RIGHT: ((0.03, 0.11), (0.03, 0.11)),
+}
 
 
 @dataclass
@@ -59,9 +63,8 @@ class TwistTask(TaskBase):
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> TwistSpec:
         agent = pick_agent(rng)
-        sign = 1.0 if other(agent) is Agent.LEFT else -1.0
-        x = rng.uniform(*X_RANGE)
-        y = sign * rng.uniform(*Y_RANGE)
+        x_range, y_range = SPAWN[other(agent)]
+        x, y = rng.uniform(*x_range), rng.uniform(*y_range)
         return TwistSpec(seed=-1, agent=agent, xy=(float(x), float(y)), yaw=float(rng.uniform(-np.pi, np.pi)))
 
     def reset_internal(self, world, spec: TwistSpec, rng: np.random.Generator) -> None:

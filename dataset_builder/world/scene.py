@@ -56,10 +56,13 @@ class BimanualTable(TwoArmEnv):
         lowpoly: Decimate the robots' visual meshes (341k triangles) before compiling; the look at 128 px
             is unchanged and rendering is ~3.5x faster.
         n_particles: Pourable particles in the model (parked until a Pour episode uses them).
+        include: Model names of the objects to compile (default: all). A task's world holds only what it
+            uses: every parked free body still costs simulation time (24 particles double a step).
         **kwargs: Passed to robosuite's `TwoArmEnv` (e.g. `controller_configs`, `camera_heights`).
     """
 
-    def __init__(self, lowpoly: bool = True, n_particles: int = N_PARTICLES, **kwargs):
+    def __init__(self, lowpoly: bool = True, n_particles: int = N_PARTICLES, include=None, **kwargs):
+        self.include = None if include is None else set(include)
         self.table_full_size = TABLE_SIZE
         self.table_offset = np.array((0.0, 0.0, TABLE_TOP_Z))
         self.n_particles = n_particles
@@ -104,7 +107,14 @@ class BimanualTable(TwoArmEnv):
         self.saucepan_lid = objs.make_saucepan_lid("saucepan_lid")
         self.particles = [objs.make_particle(f"particle{i}") for i in range(self.n_particles)]
         everything = [*self.grasp_objects.values(), *self.bowls.values(), self.twist_jar, self.saucepan,
-                      self.saucepan_lid, *self.particles]
+                      self.saucepan_lid]
+        if self.include is not None:
+            unknown = self.include - {o.name for o in everything}
+            if unknown:
+                raise ValueError(f"unknown objects {sorted(unknown)}; known: {sorted(o.name for o in everything)}")
+            everything = [o for o in everything if o.name in self.include]
+        self._included = {o.name: o for o in everything}
+        everything += self.particles
         self.model = ManipulationTask(
             mujoco_arena=arena, mujoco_robots=[r.robot_model for r in self.robots], mujoco_objects=everything
         )
@@ -127,12 +137,8 @@ class BimanualTable(TwoArmEnv):
 
     @property
     def all_objects(self) -> dict[str, object]:
-        """Every movable object of the scene by model name (particles excluded)."""
-        out = {o.name: o for o in self.grasp_objects.values()}
-        out.update({o.name: o for o in self.bowls.values()})
-        for o in (self.twist_jar, self.saucepan, self.saucepan_lid):
-            out[o.name] = o
-        return out
+        """Every movable object compiled into the scene, by model name (particles excluded)."""
+        return dict(self._included)
 
 
 __all__ = ["BimanualTable", "GraspObject", "FRONT_CAMERA", "object_name", "lookat_quat"]

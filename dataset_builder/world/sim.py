@@ -93,11 +93,13 @@ class World:
         camera_size: Side of the square front-camera images (pixels).
         lowpoly: Render decimated robot meshes (see `dataset_builder.world.lowpoly`).
         n_particles: Particles compiled into the model for Pour.
+        include: Model names of the objects to compile (default all; see `BimanualTable`).
     """
 
-    def __init__(self, camera_size: int = 128, lowpoly: bool = True, n_particles: int | None = None):
+    def __init__(self, camera_size: int = 128, lowpoly: bool = True, n_particles: int | None = None,
+                 include=None):
         kwargs = {} if n_particles is None else {"n_particles": n_particles}
-        self.env = BimanualTable(lowpoly=lowpoly, **kwargs)
+        self.env = BimanualTable(lowpoly=lowpoly, include=include, **kwargs)
         self.m: mujoco.MjModel = self.env.sim.model._model
         self.d: mujoco.MjData = self.env.sim.data._data
         self.m.opt.timestep = TIMESTEP
@@ -108,7 +110,8 @@ class World:
         self.particles = [self._make_body(p.name) for p in self.env.particles]
         self._to_servos()
         self.table_geom = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_GEOM, "table_collision")
-        self.lid_hinge_qpos = int(self.m.jnt_qposadr[self._joint("twist_jar_lid_hinge")])
+        hinge = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, "twist_jar_lid_hinge")
+        self.lid_hinge_qpos = int(self.m.jnt_qposadr[hinge]) if hinge >= 0 else -1  # -1: no twist jar
         self.home_qpos = self.d.qpos.copy()
         self.scratch = mujoco.MjData(self.m)  # IK and collision checks never touch the live state
         self._renderer: mujoco.Renderer | None = None

@@ -11,9 +11,12 @@ from robodesc.metrics.caption import (
     Rouge,
     compute_caption_metrics,
 )
+from robodesc.metrics.tags import TAG_METRIC_KEYS, TAG_METRIC_NAMES, compute_tag_metrics, per_item_correctness
 
 __all__ = [
     "METRIC_KEYS",
+    "TAG_METRIC_KEYS",
+    "TAG_METRIC_NAMES",
     "Bleu",
     "CaptionEvaluator",
     "CaptionMetric",
@@ -22,4 +25,6 @@ __all__ = [
     "PTBTokenizer",
     "Rouge",
     "compute_caption_metrics",
+    "compute_tag_metrics",
+    "per_item_correctness",
 ]

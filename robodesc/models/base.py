@@ -35,11 +35,18 @@ logger = logging.getLogger(__name__)
 # Written into config.json next to the config fields; a folder without it was not saved by robodesc.
 CHECKPOINT_FORMAT_KEY = "robodesc_format"
 CHECKPOINT_FORMAT_VERSION = 1
+# The model a config file or command line gets when it names no `type`.
+DEFAULT_MODEL_TYPE = "captioner"
 
 
 @dataclasses.dataclass
 class ModelConfig(draccus.ChoiceRegistry, abc.ABC):
     """Base of all model configs; subclasses register with ``@ModelConfig.register_subclass(name)``."""
+
+    @classmethod
+    def default_choice_name(cls) -> str | None:
+        """The choice draccus uses when ``--model.type`` is not given, so ``--model.hidden=512`` alone works."""
+        return DEFAULT_MODEL_TYPE
 
     @property
     def type(self) -> str:

@@ -64,8 +64,7 @@ def test_each_episode_carries_tags_captions_seed_and_task_aug_rows(recorded):
 
 
 def test_provenance_regenerates_an_episode(recorded):
-    from dataset_builder.episode import run_episode
-    from dataset_builder.world.sim import World
+    from dataset_builder.episode import WorldPool, run_episode
 
     cfg, root, _ = recorded
     prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
@@ -74,12 +73,12 @@ def test_provenance_regenerates_an_episode(recorded):
     ep0 = ds.meta.episodes[0]
     first = ds[int(ep0["dataset_from_index"])]
     tags = json.loads(first[F.TAGS])
-    w = World()
+    worlds = WorldPool()  # the task's own world: what the recorder used
     try:
-        again = run_episode(w, tags["task"], int(first[F.SEED]), record_every=prov["scene"]["record_every"],
-                            render=False)
+        again = run_episode(worlds.get(tags["task"]), tags["task"], int(first[F.SEED]),
+                            record_every=prov["scene"]["record_every"], render=False)
     finally:
-        w.close()
+        worlds.close()
     assert again.tags == tags and len(again.states) == int(ep0["length"])
     states = ds.hf_dataset.select_columns([F.OBS_STATE])[: int(ep0["length"])][F.OBS_STATE]
     assert float(abs(again.states[-1] - states[-1].numpy()).max()) == 0.0

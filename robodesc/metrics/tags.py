@@ -1,0 +1,67 @@
+"""Tag metrics of thesis section 4.2 for the captioner: predicted sentences against the dataset's tags.
+
+A thin adapter over ``dataset_builder.language.tag_metrics`` (the inverse template engine parses each
+prediction back into tags): it takes the tags as the JSON strings stored in the dataset's
+``annotation.tags`` feature and names the eight metrics in the column order of Table 4.2.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+
+from dataset_builder.language import TagAccuracy, TagMetric, tag_correctness, tag_metrics
+
+TAG_METRIC_KEYS: tuple[str, ...] = tuple(m.value for m in TagMetric)
+"""action, agent, direction, object, color, quantity, object_color, all (Table 4.2 order)."""
+
+TAG_METRIC_NAMES: dict[str, str] = {
+    "action": "Action",
+    "agent": "Agent",
+    "direction": "Direction",
+    "object": "Object",
+    "color": "Color",
+    "quantity": "Quantity",
+    "object_color": "Object & Color",
+    "all": "All",
+}
+"""Column headers of Table 4.2."""
+
+
+def parse_tags(tags: str | dict) -> dict[str, str]:
+    """Tags of one episode from the dataset's JSON string (a dict passes through)."""
+    if isinstance(tags, dict):
+        return tags
+    data = json.loads(tags)
+    if not isinstance(data, dict):
+        raise ValueError(f"Tags must be a JSON object. Got {tags!r}.")
+    return data
+
+
+def compute_tag_metrics(predictions: Sequence[str], tags: Sequence[str | dict]) -> dict:
+    """The eight tag metrics (percentages) plus counts.
+
+    Args:
+        predictions: Predicted sentences.
+        tags: True tags of each prediction (JSON strings as stored in the dataset, or dicts).
+
+    Returns:
+        ``{action, agent, direction, object, color, quantity, object_color, all}`` as percentages (None
+        where no prediction has that tag, e.g. quantity without Pour), and ``n``, ``counts``, ``correct``.
+    """
+    return tag_metrics(list(predictions), [parse_tags(t) for t in tags])
+
+
+def per_item_correctness(predictions: Sequence[str], tags: Sequence[str | dict]) -> list[dict[str, bool]]:
+    """Per prediction, which of its task's tags are right (for predictions.jsonl)."""
+    return [tag_correctness(p, parse_tags(t)) for p, t in zip(predictions, tags, strict=True)]
+
+
+__all__ = [
+    "TAG_METRIC_KEYS",
+    "TAG_METRIC_NAMES",
+    "TagAccuracy",
+    "compute_tag_metrics",
+    "parse_tags",
+    "per_item_correctness",
+]
