@@ -3,6 +3,7 @@
 from dataset_builder.language.schema import Task
 from dataset_builder.tasks.base import Choices, EpisodeSpec, TaskBase
 from dataset_builder.tasks.exchange import ExchangeTask
+from dataset_builder.tasks.open import OpenTask
 from dataset_builder.tasks.pick import PickTask
 from dataset_builder.tasks.twist import TwistTask
 
@@ -10,6 +11,7 @@ TASKS: dict[Task, type[TaskBase]] = {
     Task.PICK: PickTask,
     Task.EXCHANGE: ExchangeTask,
     Task.TWIST: TwistTask,
+    Task.OPEN: OpenTask,
 }
 
 __all__ = ["TASKS", "Choices", "EpisodeSpec", "TaskBase"]

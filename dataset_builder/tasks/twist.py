@@ -60,6 +60,7 @@ class TwistTask(TaskBase):
 
     name = Task.TWIST
     max_steps = 330
+    objects = (JAR,)
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> TwistSpec:
         agent = pick_agent(rng)

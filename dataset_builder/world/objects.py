@@ -217,14 +217,25 @@ def make_saucepan(name: str) -> CompositeObject:
     )
 
 
+SAUCEPAN_LID_KNOB = (0.015, 0.04)  # knob radius and height above the disk (the knob's top is the lid's top)
+
+
 def make_saucepan_lid(name: str) -> CompositeObject:
-    """The loose saucepan lid: a disk slightly wider than the pan plus a knob to grasp from the top."""
+    """The loose saucepan lid: a disk slightly wider than the pan plus a tall knob to grasp from the top.
+
+    The knob is 4 cm tall so that a top-down grasp has the Robotiq pads (34 mm long) on the knob with the
+    fingertips ~8 mm above the disk and the inner knuckles above the knob's top; with a 3 cm knob the
+    knuckles landed on its top edge and the pads never closed on it.
+    """
     d: dict = {}
     rgba = NEUTRAL
-    _cylinder(d, "disk", (0, 0, -0.015), 0.082, 0.005, rgba)
-    _cylinder(d, "knob", (0, 0, 0.005), 0.016, 0.015, rgba)
+    knob_r, knob_h = SAUCEPAN_LID_KNOB
+    disk_half = 0.004
+    half = disk_half + knob_h / 2
+    _cylinder(d, "disk", (0, 0, -half + disk_half), 0.082, disk_half, rgba)
+    _cylinder(d, "knob", (0, 0, half - knob_h / 2), knob_r, knob_h / 2, rgba)
     return CompositeObject(
-        name=name, total_size=(0.082, 0.082, 0.02), locations_relative_to_center=True, density=500, **d
+        name=name, total_size=(0.082, 0.082, half), locations_relative_to_center=True, density=500, **d
     )
 
 

@@ -109,6 +109,7 @@ class World:
         self.bodies = {name: self._make_body(name) for name in self.env.all_objects}
         self.particles = [self._make_body(p.name) for p in self.env.particles]
         self._to_servos()
+        self._collision_groups()
         self.table_geom = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_GEOM, "table_collision")
         hinge = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, "twist_jar_lid_hinge")
         self.lid_hinge_qpos = int(self.m.jnt_qposadr[hinge]) if hinge >= 0 else -1  # -1: no twist jar
@@ -175,6 +176,22 @@ class World:
                 m.actuator_biasprm[a, :3] = (0, -kp, -kv)
             m.actuator_gainprm[arm.grip_act, 0] = GRIPPER_KP
             m.actuator_biasprm[arm.grip_act, 1] = -GRIPPER_KP
+
+    def _collision_groups(self) -> None:
+        """No collisions among one arm's own links; arms still collide with each other, grippers, the world.
+
+        Bit 0 is the world (table, mounts, objects, grippers); bit 1 the left arm's links, bit 2 the right
+        arm's. MuJoCo collides two geoms when (contype1 & conaffinity2) or (contype2 & conaffinity1). The
+        grippers keep their own contacts: the Robotiq's finger links rest on them (without them the
+        linkage goes unstable). The links' mesh-mesh self checks cost a third of every step.
+        """
+        m = self.m
+        for side, bit, other in ((Agent.LEFT, 2, 4), (Agent.RIGHT, 4, 2)):
+            arm = self.arms[side]
+            g = np.setdiff1d(arm.geoms, arm.gripper_geoms)
+            g = g[(m.geom_contype[g] | m.geom_conaffinity[g]) > 0]
+            m.geom_contype[g] = bit
+            m.geom_conaffinity[g] = 1 | other
 
     # ----------------------------------------------------------------------------------------- episode
     def reset(self) -> None:

@@ -188,8 +188,14 @@ class EpisodeIndex:
             root = Path(config.root)
             if not root.is_dir():
                 raise DatasetFormatError(f"Dataset root {root} does not exist.")
-            if not (root / "meta" / "info.json").is_file():
+            info = root / "meta" / "info.json"
+            if not info.is_file():
                 raise DatasetFormatError(f"Dataset root {root} is not a LeRobotDataset: no meta/info.json.")
+            try:
+                features = json.loads(info.read_text(encoding="utf-8"))["features"]
+            except (ValueError, KeyError, TypeError) as e:
+                raise DatasetFormatError(f"Dataset root {root}: meta/info.json has no readable features ({e}).") from e
+            _check_features(features, config.name)  # before lerobot, whose errors would not name the feature
             repo_id = repo_id or f"local/{root.name}"
         try:
             ds = LeRobotDataset(

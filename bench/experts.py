@@ -1,0 +1,68 @@
+"""Success rate of the scripted experts per task and per object over N seeded episodes.
+
+    python bench/experts.py --tasks pick,exchange --episodes 200
+
+Prints one JSON line per task (episodes, successes, rate, per-object rates, failure reasons, seconds per
+episode of physics) and, last, `min_success_rate=<x>` over tasks and objects. Seeds are the recorder's
+train slots 0..N-1 of each task (a failure is reported, never retried here).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from dataset_builder.episode import WorldPool, run_episode  # noqa: E402
+from dataset_builder.tasks import TASKS  # noqa: E402
+
+
+def object_of(spec) -> str:
+    for attr in ("object", "object1", "container"):
+        value = getattr(spec, attr, None)
+        if value is not None:
+            return getattr(value, "value", str(value))
+    return "-"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tasks", default=",".join(t.value for t in TASKS))
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    worlds = WorldPool()
+    rates = []
+    for task in args.tasks.split(","):
+        ok, n, per_obj, reasons = 0, 0, defaultdict(Counter), Counter()
+        t0 = time.perf_counter()
+        for k in range(args.episodes):
+            ep = run_episode(worlds.get(task), task, args.seed + k, render=False)
+            n += 1
+            ok += ep.success
+            obj = object_of(ep.spec)
+            per_obj[obj]["n"] += 1
+            per_obj[obj]["ok"] += int(ep.success)
+            if not ep.success:
+                reasons[ep.reason.split(":")[0][:60]] += 1
+        obj_rates = {o: c["ok"] / c["n"] for o, c in sorted(per_obj.items())}
+        line = {
+            "task": task, "episodes": n, "successes": ok, "success_rate": ok / n,
+            "per_object": obj_rates, "failures": dict(reasons),
+            "s_per_episode": (time.perf_counter() - t0) / n,
+        }
+        print(json.dumps(line), flush=True)
+        rates += [ok / n, *obj_rates.values()]
+    worlds.close()
+    print(f"min_success_rate={min(rates):.4f}")
+
+
+if __name__ == "__main__":
+    main()
