@@ -54,8 +54,12 @@ def main() -> None:
                 reasons[ep.reason.split(":")[0][:60]] += 1
         obj_rates = {o: c["ok"] / c["n"] for o, c in sorted(per_obj.items())}
         line = {
-            "task": task, "episodes": n, "successes": ok, "success_rate": ok / n,
-            "per_object": obj_rates, "failures": dict(reasons),
+            "task": task,
+            "episodes": n,
+            "successes": ok,
+            "success_rate": ok / n,
+            "per_object": obj_rates,
+            "failures": dict(reasons),
             "s_per_episode": (time.perf_counter() - t0) / n,
         }
         print(json.dumps(line), flush=True)

@@ -1,0 +1,1 @@
+"""Simulation to LeRobotDataset: world, tasks, language, recorder, validation."""

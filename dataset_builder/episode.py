@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dataset_builder.tasks import TASKS, Choices, EpisodeSpec
 from dataset_builder.language.schema import Task
+from dataset_builder.tasks import TASKS, Choices, EpisodeSpec
 from policies_free_scripts.common import PlanningError
 
 SETTLE_STEPS = 5  # objects settle on the table before the expert looks at them
@@ -36,10 +36,13 @@ class WorldPool:
         impl = TASKS[Task(task)]
         key = (tuple(sorted(impl.objects)), impl.n_particles)
         if key not in self._worlds:
-            self._worlds[key] = World(camera_size=self.camera_size, include=key[0] or None, n_particles=key[1])
+            self._worlds[key] = World(
+                camera_size=self.camera_size, include=key[0] or None, n_particles=key[1]
+            )
         return self._worlds[key]
 
     def close(self) -> None:
+        """Frees every world's renderer."""
         for w in self._worlds.values():
             w.close()
         self._worlds.clear()
@@ -73,11 +76,18 @@ class Episode:
 
     @property
     def seed(self) -> int:
+        """The episode seed."""
         return self.spec.seed
 
 
-def run_episode(world, task: Task | str, seed: int, choices: Choices | None = None, record_every: int = 1,
-                render: bool = True) -> Episode:
+def run_episode(
+    world,
+    task: Task | str,
+    seed: int,
+    choices: Choices | None = None,
+    record_every: int = 1,
+    render: bool = True,
+) -> Episode:
     """Runs one seeded episode of `task` in `world` and records every `record_every`-th control step.
 
     Args:

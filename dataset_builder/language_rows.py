@@ -46,8 +46,14 @@ def write_task_aug_rows(root: str | Path) -> int:
     try:
         for rec in records:
             rows = [
-                {"role": "user", "content": c, "style": "task_aug", "timestamp": 0.0, "camera": None,
-                 "tool_calls": None}
+                {
+                    "role": "user",
+                    "content": c,
+                    "style": "task_aug",
+                    "timestamp": 0.0,
+                    "camera": None,
+                    "tool_calls": None,
+                }
                 for c in captions.get(rec.episode_index, [])
             ]
             EpisodeStaging(stage, rec.episode_index).write("plan", rows)

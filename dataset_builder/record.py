@@ -91,7 +91,9 @@ class RecordConfig:
             raise RecordError(f"--split must be one of {sorted(SPLIT_OFFSETS)}; got {self.split!r}")
         if self.fps <= 0 or CONTROL_HZ % self.fps:
             valid = [f for f in range(1, CONTROL_HZ + 1) if CONTROL_HZ % f == 0]
-            raise RecordError(f"--fps must divide the {CONTROL_HZ} Hz control rate, one of {valid}; got {self.fps}")
+            raise RecordError(
+                f"--fps must divide the {CONTROL_HZ} Hz control rate, one of {valid}; got {self.fps}"
+            )
         if not 32 <= self.camera_size <= 1024:
             raise RecordError(f"--camera_size must be between 32 and 1024 pixels; got {self.camera_size}")
         if self.max_attempts <= 0:
@@ -104,20 +106,25 @@ class RecordConfig:
     def task_list(self) -> list[Task]:
         """The tasks to record, validated against the implemented ones."""
         implemented = [t.value for t in TASKS]
-        names = implemented if self.tasks == "all" else [t.strip() for t in self.tasks.split(",") if t.strip()]
+        names = (
+            implemented if self.tasks == "all" else [t.strip() for t in self.tasks.split(",") if t.strip()]
+        )
         bad = [n for n in names if n not in implemented]
         if bad or not names:
             known = [t.value for t in Task]
             raise RecordError(
-                f"unknown or unimplemented task(s) {bad or [self.tasks]} in --tasks; implemented: {implemented}"
+                f"unknown or unimplemented task(s) {bad or [self.tasks]} in --tasks; "
+                f"implemented: {implemented}"
                 f" (of the thesis' {known})"
             )
         return [Task(n) for n in dict.fromkeys(names)]
 
     def choices(self) -> Choices:
         """The allowed objects and colors."""
-        return Choices(objects=_parse_enum(self.objects, GraspObject, "--objects"),
-                       colors=_parse_enum(self.colors, Color, "--colors"))
+        return Choices(
+            objects=_parse_enum(self.objects, GraspObject, "--objects"),
+            colors=_parse_enum(self.colors, Color, "--colors"),
+        )
 
     def dataset_root(self) -> Path:
         """The dataset folder."""
@@ -133,7 +140,7 @@ class RecordConfig:
 
 
 def parse_config(cls, argv: list[str] | None):
-    """draccus parsing that surfaces our own validation errors instead of draccus' generic wrapper."""
+    """Draccus parsing that surfaces our own validation errors instead of draccus' generic wrapper."""
     try:
         return draccus.parse(cls, args=argv)
     except draccus.utils.ParsingError as e:
@@ -169,9 +176,11 @@ class RecordSummary:
     resumed_from: int = 0
 
     def success_rate(self, task: Task) -> float:
+        """Successful episodes / attempts of a task."""
         return self.recorded[task] / self.attempts[task] if self.attempts[task] else float("nan")
 
     def report(self) -> str:
+        """A human-readable summary."""
         lines = [f"dataset: {self.root}"]
         for task in sorted(self.attempts, key=lambda t: t.value):
             lines.append(
@@ -210,8 +219,10 @@ def open_dataset(cfg: RecordConfig):
         mine, theirs = _comparable(cfg), _comparable_dict(prov.get("record_config", {}))
         if mine != theirs:
             diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
-            raise RecordError(f"--root {root} holds a dataset recorded with other settings {diff} (theirs, yours); "
-                              "use another --root. Nothing was changed.")
+            raise RecordError(
+                f"--root {root} holds a dataset recorded with other settings {diff} (theirs, yours); "
+                "use another --root. Nothing was changed."
+            )
         ds = LeRobotDataset.resume(cfg.repo_id, root=root, video_backend="pyav")
         return ds, ds.meta.total_episodes
     if root.exists():
@@ -288,16 +299,18 @@ def write_episode(ds, ep, captions) -> None:
     # (lerobot drops values given at record time), so frames carry None for them.
     language = {k: None for k in ds.features if ds.features[k]["dtype"] == "language"}
     for t in range(len(ep.states)):
-        ds.add_frame({
-            **language,
-            F.OBS_STATE: ep.states[t],
-            F.ACTION: ep.actions[t],
-            F.OBS_IMAGE: ep.frames[t],
-            F.TAGS: tags,
-            F.CAPTIONS: caps,
-            F.SEED: seed,
-            F.TASK: captions.canonical,
-        })
+        ds.add_frame(
+            {
+                **language,
+                F.OBS_STATE: ep.states[t],
+                F.ACTION: ep.actions[t],
+                F.OBS_IMAGE: ep.frames[t],
+                F.TAGS: tags,
+                F.CAPTIONS: caps,
+                F.SEED: seed,
+                F.TASK: captions.canonical,
+            }
+        )
     ds.save_episode(parallel_encoding=False)
 
 
@@ -311,7 +324,9 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
     ds, done = open_dataset(cfg)
     summary = RecordSummary(root=cfg.dataset_root(), resumed_from=done)
     if done >= cfg.episodes:
-        logger.info("%s already holds %d episodes (asked for %d): nothing to do", summary.root, done, cfg.episodes)
+        logger.info(
+            "%s already holds %d episodes (asked for %d): nothing to do", summary.root, done, cfg.episodes
+        )
         ds.finalize()
         return summary
     worlds = WorldPool(camera_size=cfg.camera_size)

@@ -1,0 +1,1 @@
+"""Scripted experts of the five tasks: no learning, no torch."""

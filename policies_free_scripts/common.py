@@ -51,7 +51,7 @@ class Motion:
         self.ik = {side: ArmIK(world, side) for side in Agent}
         self.q = {side: world.arm_q(side) for side in Agent}
         self.home = {side: self.q[side].copy() for side in Agent}
-        self.g = {side: OPEN for side in Agent}
+        self.g = dict.fromkeys(Agent, OPEN)
 
     def action(self) -> np.ndarray:
         """The current 14-d target."""
@@ -66,10 +66,14 @@ class Motion:
         ik = self.ik[side]
         r = ik.solve_best(pos, R, self.q[side], ignore=ignore) if best else ik.solve(pos, R, self.q[side])
         if not r.ok:
-            raise PlanningError(f"{side.value}: no IK solution for {np.round(pos, 3).tolist()} (err {r.pos_err:.3f} m)")
+            raise PlanningError(
+                f"{side.value}: no IK solution for {np.round(pos, 3).tolist()} (err {r.pos_err:.3f} m)"
+            )
         return r.q
 
-    def move(self, goals: dict[Agent, np.ndarray], steps: int, grips: dict[Agent, float] | None = None) -> Actions:
+    def move(
+        self, goals: dict[Agent, np.ndarray], steps: int, grips: dict[Agent, float] | None = None
+    ) -> Actions:
         """Moves the arms in `goals` to their joint targets over `steps` control steps."""
         start = {side: self.q[side].copy() for side in goals}
         n_move = max(1, int(round(0.8 * steps)))

@@ -17,8 +17,12 @@ from policies_free_scripts.pick import grasp_and_lift, grasp_height
 HANDOVER_BOTTOM = np.array([-0.04, 0.0, 1.17])  # object bottom at the handover (world frame)
 # An up-pointing UR5e gripper needs its site above z = 1.1 here, or the upper arm hits its pedestal.
 UP = np.array([0.0, 0.0, 1.0])
-RECEIVER_HEIGHT = 0.03  # receiver grip site above the bottom: the pads (site-27 mm..site+7 mm) hold the lowest 3 cm
-GIVER_DEPTH = 0.028  # giver grip site below the top: its pads hold the top ~3.5 cm, the rim clear of the links
+RECEIVER_HEIGHT = (
+    0.03  # receiver grip site above the bottom: the pads (site-27 mm..site+7 mm) hold the lowest 3 cm
+)
+GIVER_DEPTH = (
+    0.028  # giver grip site below the top: its pads hold the top ~3.5 cm, the rim clear of the links
+)
 
 
 def expert(world, spec) -> Actions:

@@ -20,7 +20,9 @@ def grasp_height(kind: str) -> tuple[float, float]:
     return GRASP_SHAPES[GraspObject(kind)].height, GRASP_DEPTH.get(kind, DEFAULT_DEPTH)
 
 
-def grasp_and_lift(mo: Motion, side, name: str, kind: str, lift: float = LIFT, depth: float | None = None) -> Actions:
+def grasp_and_lift(
+    mo: Motion, side, name: str, kind: str, lift: float = LIFT, depth: float | None = None
+) -> Actions:
     """Top-down grasp of object `name` (kind `kind`) by arm `side`, then a straight lift of `lift` m.
 
     `depth` (how far below the top the grip site goes) defaults to the kind's pick depth.

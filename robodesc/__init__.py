@@ -1,0 +1,1 @@
+"""The captioner: data, models, training, evaluation, description."""

@@ -49,8 +49,13 @@ def run(cfg: DemoConfig) -> dict:
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     n_tasks = len(TASKS)
-    rec = RecordConfig(tasks="all", episodes=cfg.episodes_per_task * n_tasks, root=str(out / "dataset"),
-                       repo_id="local/robodesc_demo", seed=cfg.seed)
+    rec = RecordConfig(
+        tasks="all",
+        episodes=cfg.episodes_per_task * n_tasks,
+        root=str(out / "dataset"),
+        repo_id="local/robodesc_demo",
+        seed=cfg.seed,
+    )
     summary = record(rec)
     print(summary.report())  # noqa: T201
     print(  # noqa: T201

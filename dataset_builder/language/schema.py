@@ -150,7 +150,9 @@ def tag_values(task: Task, tag: Tag) -> tuple[str, ...]:
     task = Task(task)
     tag = Tag(tag)
     if tag not in TASK_TAGS[task]:
-        raise ValueError(f"tag {tag.value!r} does not apply to task {task.value!r}; it has {_names(TASK_TAGS[task])}")
+        raise ValueError(
+            f"tag {tag.value!r} does not apply to task {task.value!r}; it has {_names(TASK_TAGS[task])}"
+        )
     if tag is Tag.ACTION:
         return (task.value,)
     if tag in (Tag.AGENT, Tag.AGENT1, Tag.AGENT2):
@@ -195,7 +197,9 @@ def validate_tags(tags: dict[str, str]) -> dict[str, str]:
     expected = {t.value for t in TASK_TAGS[task]}
     extra = set(tags) - expected - {"task"}
     if extra:
-        raise ValueError(f"tags {sorted(extra)} do not apply to task {task.value!r}; it has {sorted(expected)}")
+        raise ValueError(
+            f"tags {sorted(extra)} do not apply to task {task.value!r}; it has {sorted(expected)}"
+        )
     for tag in TASK_TAGS[task]:
         if tag.value not in tags:
             raise ValueError(f"task {task.value!r} needs tag {tag.value!r}")
@@ -203,7 +207,9 @@ def validate_tags(tags: dict[str, str]) -> dict[str, str]:
         value = value.value if isinstance(value, Enum) else value
         valid = tag_values(task, tag)
         if value not in valid:
-            raise ValueError(f"bad value {value!r} for tag {tag.value!r} of task {task.value!r}; valid: {list(valid)}")
+            raise ValueError(
+                f"bad value {value!r} for tag {tag.value!r} of task {task.value!r}; valid: {list(valid)}"
+            )
         out[tag.value] = value
     return out
 

@@ -75,9 +75,11 @@ class Choices:
     colors: tuple[Color, ...] = tuple(Color)
 
     def pick_object(self, rng: np.random.Generator) -> GraspObject:
+        """A uniformly random allowed object."""
         return self.objects[int(rng.integers(len(self.objects)))]
 
     def pick_color(self, rng: np.random.Generator, exclude: tuple[Color, ...] = ()) -> Color:
+        """A uniformly random allowed color, avoiding `exclude` when possible."""
         pool = [c for c in self.colors if c not in exclude] or list(self.colors)
         return pool[int(rng.integers(len(pool)))]
 

@@ -7,7 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task
-from dataset_builder.tasks.base import GRASPABLE, YAW_RANGE, Choices, EpisodeSpec, TaskBase, location_xy, pick_agent
+from dataset_builder.tasks.base import (
+    GRASPABLE,
+    YAW_RANGE,
+    Choices,
+    EpisodeSpec,
+    TaskBase,
+    location_xy,
+    pick_agent,
+)
 from dataset_builder.world.scene import object_name
 from policies_free_scripts import exchange as exchange_expert
 from policies_free_scripts.common import other
@@ -45,8 +53,12 @@ class ExchangeTask(TaskBase):
     def sample(self, rng: np.random.Generator, choices: Choices) -> ExchangeSpec:
         giver = pick_agent(rng)
         # the object starts on the giver's half of the table (the giver reaches it without crossing over)
-        side_locs = [loc for loc in Location if ("left" in loc.value) == (giver is Agent.LEFT)
-                     and loc not in (Location.CENTER, Location.FRONT, Location.BACK)]
+        side_locs = [
+            loc
+            for loc in Location
+            if ("left" in loc.value) == (giver is Agent.LEFT)
+            and loc not in (Location.CENTER, Location.FRONT, Location.BACK)
+        ]
         loc = side_locs[int(rng.integers(len(side_locs)))]
         xy = location_xy(loc, rng)
         return ExchangeSpec(

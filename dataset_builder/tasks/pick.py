@@ -7,7 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task
-from dataset_builder.tasks.base import GRASPABLE, YAW_RANGE, Choices, EpisodeSpec, TaskBase, location_xy, pick_agent
+from dataset_builder.tasks.base import (
+    GRASPABLE,
+    YAW_RANGE,
+    Choices,
+    EpisodeSpec,
+    TaskBase,
+    location_xy,
+    pick_agent,
+)
 from dataset_builder.world.scene import object_name
 from policies_free_scripts import pick as pick_expert
 

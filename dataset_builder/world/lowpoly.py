@@ -3,8 +3,8 @@
 The UR5e visual OBJs hold ~341k triangles for two arms; at 128 px the renderer's cost is dominated by
 that geometry (../shared/notes/robosuite-1.5.1.md, "Rendering": ~180 ms -> ~50 ms per frame). Only
 meshes that no colliding geom uses are decimated (the arms' visual OBJs, the pedestals): collision
-meshes, hence physics, are untouched. Decimation is deterministic and the cached copies are keyed by the source file's content, so
-every process renders the same pixels.
+meshes, hence physics, are untouched. Decimation is deterministic and the cached copies are keyed by
+the source file's content, so every process renders the same pixels.
 """
 
 from __future__ import annotations
@@ -50,11 +50,17 @@ def _read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
 def _read_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
     data = path.read_bytes()
     if data[:5] == b"solid" and b"facet" in data[:400]:
-        pts = [list(map(float, ln.split()[1:4])) for ln in data.decode().splitlines() if ln.strip().startswith("vertex")]
+        pts = [
+            list(map(float, ln.split()[1:4]))
+            for ln in data.decode().splitlines()
+            if ln.strip().startswith("vertex")
+        ]
         v = np.asarray(pts, np.float64)
     else:
         (n,) = struct.unpack("<I", data[80:84])
-        rec = np.frombuffer(data[84 : 84 + 50 * n], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]))
+        rec = np.frombuffer(
+            data[84 : 84 + 50 * n], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+        )
         v = rec["v"].reshape(-1, 3).astype(np.float64)
     return v, np.arange(len(v), dtype=np.int64).reshape(-1, 3)
 
@@ -101,7 +107,9 @@ def visual_mesh_names(xml: str) -> set[str]:
         attrs = dict(_ATTR.findall(tag))
         if "mesh" not in attrs:
             continue
-        is_visual = attrs.get("group") == "1" or (attrs.get("contype") == "0" and attrs.get("conaffinity") == "0")
+        is_visual = attrs.get("group") == "1" or (
+            attrs.get("contype") == "0" and attrs.get("conaffinity") == "0"
+        )
         (visual if is_visual else colliding).add(attrs["mesh"])
     return visual - colliding
 

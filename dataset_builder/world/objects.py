@@ -2,9 +2,9 @@
 
 Every object is one rigid body with a free joint (the jar used for Twist adds a hinged lid; the saucepan's
 lid is its own free body). Graspable containers are solid (see `make_container`); bowls and the saucepan
-are hollow (a floor plus a ring of boxes, the trick of robosuite's `HollowCylinderObject`). Colors are not baked in: the world
-recolors an object's visual geoms at run time (`World.set_color`), so one compiled model serves every
-episode.
+are hollow (a floor plus a ring of boxes, the trick of robosuite's `HollowCylinderObject`). Colors are
+not baked in: the world recolors an object's visual geoms at run time (`World.set_color`), so one
+compiled model serves every episode.
 
 Sizes respect the Robotiq85 gripper (opening 85 mm): every graspable body is at most 76 mm wide where it
 is grasped. Friction on graspable objects follows ../shared/notes/bimanual-experts.md: condim 4 with
@@ -64,7 +64,17 @@ BOWL_SHAPES: dict[Bowl, tuple[float, float]] = {
 }
 
 
-def _ring(d: dict, name: str, r_out: float, r_in: float, z: float, half_h: float, n: int, rgba) -> None:
+def _ring(
+    d: dict,
+    name: str,
+    r_out: float,
+    r_in: float,
+    z: float,
+    half_h: float,
+    n: int,
+    rgba,
+    friction=GRASP_FRICTION,
+) -> None:
     """Appends `n` boxes approximating a cylindrical shell (radii r_in..r_out) centred at height z."""
     half_w = r_out * np.sin(np.pi / n)  # tangential half width, so neighbouring boxes touch at r_out
     half_t = (r_out - r_in) / 2.0
@@ -79,7 +89,7 @@ def _ring(d: dict, name: str, r_out: float, r_in: float, z: float, half_h: float
             geom_sizes=(half_t, half_w, half_h),
             geom_names=f"{name}{i}",
             geom_rgbas=rgba,
-            geom_frictions=GRASP_FRICTION,
+            geom_frictions=friction,
             geom_condims=GRASP_CONDIM,
         )
 
@@ -150,6 +160,85 @@ def make_container(name: str, shape: CupShape, density: float = 400.0) -> Compos
     )
 
 
+# Pour containers: the same outer shapes with a cavity at the top (see `make_pour_container`).
+POUR_SOLID_HEIGHT = 0.075  # solid lower body (from the bottom); the side grasp holds it at 6 cm
+POUR_WALL = 0.006  # cavity wall thickness (the bottle's neck: `POUR_NECK_WALL`)
+POUR_NECK_WALL = 0.005
+CAVITY_FRICTION = (0.5, 0.005, 1e-4)  # inside surfaces: particles slide out instead of sticking
+
+
+def pour_cavity(shape: CupShape) -> tuple[float, float, float]:
+    """(inner radius of the opening, cavity floor above the bottom, height) of a pour container."""
+    r_open = (
+        (shape.neck_radius - POUR_NECK_WALL) if shape.neck_radius is not None else shape.radius - POUR_WALL
+    )
+    return r_open, POUR_SOLID_HEIGHT, shape.height
+
+
+def make_pour_container(name: str, shape: CupShape, density: float = 400.0) -> CompositeObject:
+    """A graspable container with a cavity that holds Pour's particles (same outer shape as `make_container`).
+
+    A solid lower body (`POUR_SOLID_HEIGHT`) that a side grasp holds (the grasp never touches the walls, so
+    the thin-rim jam of `make_container`'s note does not arise: nothing is grasped at the rim), and above
+    it thick walls (a ring of boxes) around an open cavity with low-friction inside surfaces. The bottle's
+    cavity is a chamber in its body under a shoulder plate, opening through a bored neck.
+
+    Args:
+        name: Unique object name in the model.
+        shape: Its outer dimensions (one of `GRASP_SHAPES`).
+        density: Material density (kg/m^3).
+
+    Returns:
+        A robosuite `CompositeObject` with one free joint.
+    """
+    d: dict = {}
+    h, r = shape.height, shape.radius
+    rgba = NEUTRAL
+    z0 = -h / 2  # bottom
+    _cylinder(d, "body", (0, 0, z0 + POUR_SOLID_HEIGHT / 2), r, POUR_SOLID_HEIGHT / 2, rgba)
+    body_h = h - shape.neck_height
+    wall_h = body_h - POUR_SOLID_HEIGHT
+    n = 20
+    _ring(
+        d,
+        "w",
+        r,
+        r - POUR_WALL,
+        z0 + POUR_SOLID_HEIGHT + wall_h / 2,
+        wall_h / 2,
+        n,
+        rgba,
+        friction=CAVITY_FRICTION,
+    )
+    if shape.neck_radius is not None:
+        r_bore = shape.neck_radius - POUR_NECK_WALL
+        plate = 0.003
+        _ring(d, "sh", r - POUR_WALL, r_bore, z0 + body_h - plate, plate, n, rgba, friction=CAVITY_FRICTION)
+        _ring(
+            d,
+            "n",
+            shape.neck_radius,
+            r_bore,
+            z0 + body_h + shape.neck_height / 2,
+            shape.neck_height / 2,
+            n,
+            rgba,
+            friction=CAVITY_FRICTION,
+        )
+    if shape.handle:
+        _box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)
+        _box(d, "h1", (r + 0.011, 0, 0.027), (0.012, 0.006, 0.005), rgba)
+        _box(d, "h2", (r + 0.011, 0, -0.027), (0.012, 0.006, 0.005), rgba)
+    half_x = r + (0.03 if shape.handle else 0.0)
+    return CompositeObject(
+        name=name,
+        total_size=(half_x, r, h / 2),
+        locations_relative_to_center=True,
+        density=density,
+        **d,
+    )
+
+
 def make_bowl(name: str, bowl: Bowl, density: float = 600.0) -> CompositeObject:
     """Builds one of the four bowls (big/small x circular/square), open at the top."""
     r, h = BOWL_SHAPES[bowl]
@@ -161,8 +250,12 @@ def make_bowl(name: str, bowl: Bowl, density: float = 600.0) -> CompositeObject:
         _ring(d, "w", r, r - wall, 0.0, h / 2, 24, rgba)
     else:
         for i, (x, y, sx, sy) in enumerate(
-            [(r - wall / 2, 0, wall / 2, r), (-r + wall / 2, 0, wall / 2, r), (0, r - wall / 2, r, wall / 2),
-             (0, -r + wall / 2, r, wall / 2)]
+            [
+                (r - wall / 2, 0, wall / 2, r),
+                (-r + wall / 2, 0, wall / 2, r),
+                (0, r - wall / 2, r, wall / 2),
+                (0, -r + wall / 2, r, wall / 2),
+            ]
         ):
             _box(d, f"w{i}", (x, y, 0), (sx, sy, h / 2), rgba)
     return CompositeObject(
@@ -191,7 +284,13 @@ def make_twist_jar(name: str) -> CompositeBodyObject:
         object_locations=[(0, 0, 0), (0, 0, TWIST_LID_OFFSET)],
         body_joints={
             lid.root_body: [
-                {"name": "lid_hinge", "type": "hinge", "axis": "0 0 1", "damping": "0.02", "frictionloss": "0.02"}
+                {
+                    "name": "lid_hinge",
+                    "type": "hinge",
+                    "axis": "0 0 1",
+                    "damping": "0.02",
+                    "frictionloss": "0.02",
+                }
             ]
         },
         total_size=(0.034, 0.034, 0.08),

@@ -41,12 +41,19 @@ def lookat_quat(pos, target) -> np.ndarray:
     y = np.cross(x, f)
     R = np.stack([x, y, -f], axis=1)  # MuJoCo cameras look along their -z axis
     w = np.sqrt(max(1e-12, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
-    return np.array([w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)])
+    return np.array(
+        [w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)]
+    )
 
 
 def object_name(kind: str) -> str:
     """Model name of an object kind ("mug", "soda can", "big circular bowl", ...)."""
     return kind.replace(" ", "_")
+
+
+def pour_container_name(kind: str) -> str:
+    """Model name of the cavity variant of a graspable kind that Pour uses ("pour_soda_can", ...)."""
+    return "pour_" + object_name(kind)
 
 
 class BimanualTable(TwoArmEnv):
@@ -67,7 +74,7 @@ class BimanualTable(TwoArmEnv):
         self.table_offset = np.array((0.0, 0.0, TABLE_TOP_Z))
         self.n_particles = n_particles
         self.lowpoly = lowpoly
-        defaults = dict(
+        defaults = dict(  # noqa: C408  (robosuite keyword arguments)
             robots=["UR5e", "UR5e"],
             env_configuration="parallel",
             gripper_types="default",
@@ -94,24 +101,44 @@ class BimanualTable(TwoArmEnv):
             xpos = np.array(robot.robot_model.base_xpos_offset["table"](self.table_full_size[0])) + (0, dy, 0)
             robot.robot_model.set_base_xpos(xpos)
         arena = TableArena(
-            table_full_size=self.table_full_size, table_friction=(1.0, 5e-3, 1e-4), table_offset=self.table_offset
+            table_full_size=self.table_full_size,
+            table_friction=(1.0, 5e-3, 1e-4),
+            table_offset=self.table_offset,
         )
         arena.set_origin([0, 0, 0])
         cam_pos = (1.25, 0.0, 1.75)
-        arena.set_camera(FRONT_CAMERA, pos=cam_pos, quat=lookat_quat(cam_pos, (-0.15, 0.0, 0.95)),
-                         camera_attribs={"fovy": "55"})
-        self.grasp_objects = {k: objs.make_container(object_name(k.value), s) for k, s in objs.GRASP_SHAPES.items()}
+        arena.set_camera(
+            FRONT_CAMERA,
+            pos=cam_pos,
+            quat=lookat_quat(cam_pos, (-0.15, 0.0, 0.95)),
+            camera_attribs={"fovy": "55"},
+        )
+        self.grasp_objects = {
+            k: objs.make_container(object_name(k.value), s) for k, s in objs.GRASP_SHAPES.items()
+        }
         self.bowls = {b: objs.make_bowl(object_name(b.value), b) for b in Bowl}
         self.twist_jar = objs.make_twist_jar("twist_jar")
         self.saucepan = objs.make_saucepan("saucepan")
         self.saucepan_lid = objs.make_saucepan_lid("saucepan_lid")
         self.particles = [objs.make_particle(f"particle{i}") for i in range(self.n_particles)]
-        everything = [*self.grasp_objects.values(), *self.bowls.values(), self.twist_jar, self.saucepan,
-                      self.saucepan_lid]
+        everything = [
+            *self.grasp_objects.values(),
+            *self.bowls.values(),
+            self.twist_jar,
+            self.saucepan,
+            self.saucepan_lid,
+        ]
+        # Pour's containers (same shapes, with a cavity): compiled only into a world that names them
+        self.pour_containers = {
+            k: objs.make_pour_container(pour_container_name(k.value), s) for k, s in objs.GRASP_SHAPES.items()
+        }
         if self.include is not None:
+            everything += list(self.pour_containers.values())
             unknown = self.include - {o.name for o in everything}
             if unknown:
-                raise ValueError(f"unknown objects {sorted(unknown)}; known: {sorted(o.name for o in everything)}")
+                raise ValueError(
+                    f"unknown objects {sorted(unknown)}; known: {sorted(o.name for o in everything)}"
+                )
             everything = [o for o in everything if o.name in self.include]
         self._included = {o.name: o for o in everything}
         everything += self.particles

@@ -16,10 +16,10 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass, field
 
-import dataset_builder.world  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 import mujoco
 import numpy as np
 
+import dataset_builder.world  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dataset_builder.language.schema import Agent, Color
 from dataset_builder.world.scene import FRONT_CAMERA, TABLE_TOP_Z, BimanualTable
 
@@ -96,8 +96,9 @@ class World:
         include: Model names of the objects to compile (default all; see `BimanualTable`).
     """
 
-    def __init__(self, camera_size: int = 128, lowpoly: bool = True, n_particles: int | None = None,
-                 include=None):
+    def __init__(
+        self, camera_size: int = 128, lowpoly: bool = True, n_particles: int | None = None, include=None
+    ):
         kwargs = {} if n_particles is None else {"n_particles": n_particles}
         self.env = BimanualTable(lowpoly=lowpoly, include=include, **kwargs)
         self.m: mujoco.MjModel = self.env.sim.model._model
@@ -143,7 +144,13 @@ class World:
             gbodies = _subtree_bodies(m, gbody)
             ggeoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in gbodies])
             pads = {
-                s: np.array([m.geom(n).id for k in (f"{s}_finger", f"{s}_fingerpad") for n in gripper.important_geoms[k]])
+                s: np.array(
+                    [
+                        m.geom(n).id
+                        for k in (f"{s}_finger", f"{s}_fingerpad")
+                        for n in gripper.important_geoms[k]
+                    ]
+                )
                 for s in ("left", "right")
             }
             lo, hi = m.jnt_range[[m.dof_jntid[i] for i in dof]].T
@@ -159,9 +166,17 @@ class World:
         geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies])
         vis = np.array([g for g in geoms if m.geom_group[g] == 1])
         jnt = m.body_jntadr[b]
-        return Body(name, b, int(m.jnt_qposadr[jnt]), int(m.jnt_dofadr[jnt]), geoms, vis,
-                    m.geom_contype[geoms].copy(), m.geom_conaffinity[geoms].copy(),
-                    float(abs(obj.bottom_offset[2])))
+        return Body(
+            name,
+            b,
+            int(m.jnt_qposadr[jnt]),
+            int(m.jnt_dofadr[jnt]),
+            geoms,
+            vis,
+            m.geom_contype[geoms].copy(),
+            m.geom_conaffinity[geoms].copy(),
+            float(abs(obj.bottom_offset[2])),
+        )
 
     def _to_servos(self) -> None:
         m = self.m
@@ -224,7 +239,9 @@ class World:
         self.d.qpos[body.qpos : body.qpos + 7] = (3.0 + 0.3 * idx, 0.0, PARK_Z, 1, 0, 0, 0)
         self.d.qvel[body.dof : body.dof + 6] = 0.0
 
-    def place(self, name: str, pos, yaw: float = 0.0, color: Color | str | None = None, on_table: bool = True):
+    def place(
+        self, name: str, pos, yaw: float = 0.0, color: Color | str | None = None, on_table: bool = True
+    ):
         """Puts an object into the scene at `pos` (x, y[, z]) with heading `yaw` (rad).
 
         With `on_table`, z is the table top plus the object's half height (its bottom rests on the table).
@@ -250,7 +267,9 @@ class World:
         for side, off in ((Agent.LEFT, 0), (Agent.RIGHT, 7)):
             arm = self.arms[side]
             self.d.ctrl[arm.act] = action[off : off + 6]
-            self.d.ctrl[arm.grip_act] = GRIPPER_CLOSED_CTRL * (1.0 - float(np.clip(action[off + 6], 0.0, 1.0)))
+            self.d.ctrl[arm.grip_act] = GRIPPER_CLOSED_CTRL * (
+                1.0 - float(np.clip(action[off + 6], 0.0, 1.0))
+            )
         mujoco.mj_step(self.m, self.d, nstep=N_SUBSTEPS * n)
 
     def state(self) -> np.ndarray:

@@ -75,8 +75,13 @@ def test_provenance_regenerates_an_episode(recorded):
     tags = json.loads(first[F.TAGS])
     worlds = WorldPool()  # the task's own world: what the recorder used
     try:
-        again = run_episode(worlds.get(tags["task"]), tags["task"], int(first[F.SEED]),
-                            record_every=prov["scene"]["record_every"], render=False)
+        again = run_episode(
+            worlds.get(tags["task"]),
+            tags["task"],
+            int(first[F.SEED]),
+            record_every=prov["scene"]["record_every"],
+            render=False,
+        )
     finally:
         worlds.close()
     assert again.tags == tags and len(again.states) == int(ep0["length"])
@@ -144,7 +149,8 @@ def test_cli_exit_code_and_message_on_bad_input(tmp_path, capsys):
     assert "fly" in capsys.readouterr().err
     proc = subprocess.run(
         [sys.executable, "-m", "dataset_builder.record", "--episodes", "0", "--root", str(tmp_path / "y")],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert proc.returncode == 2 and "--episodes" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "y").exists()

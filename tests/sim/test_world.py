@@ -41,8 +41,20 @@ def test_left_robot_is_at_plus_y(world):
 
 def test_every_thesis_object_is_in_the_model(world):
     names = set(world.bodies)
-    for kind in ("mug", "soda_can", "jar", "glass", "bottle", "big_circular_bowl", "small_circular_bowl",
-                 "big_square_bowl", "small_square_bowl", "twist_jar", "saucepan", "saucepan_lid"):
+    for kind in (
+        "mug",
+        "soda_can",
+        "jar",
+        "glass",
+        "bottle",
+        "big_circular_bowl",
+        "small_circular_bowl",
+        "big_square_bowl",
+        "small_square_bowl",
+        "twist_jar",
+        "saucepan",
+        "saucepan_lid",
+    ):
         assert kind in names
     assert world.particles, "pour needs particles"
 
@@ -140,7 +152,9 @@ print(h.hexdigest())
 @pytest.mark.slow
 def test_same_seed_gives_bitwise_identical_episodes_across_processes():
     digests = [
-        subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True).stdout.split()[-1]
+        subprocess.run(
+            [sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True
+        ).stdout.split()[-1]
         for _ in range(2)
     ]
     assert digests[0] == digests[1]
