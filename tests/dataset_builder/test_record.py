@@ -11,14 +11,6 @@ from dataset_builder.record import RecordConfig, RecordError, main, record
 pytestmark = pytest.mark.sim
 
 
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    root = tmp_path_factory.mktemp("rec") / "ds"
-    cfg = RecordConfig(tasks="pick,exchange", episodes=3, root=str(root), seed=5, fps=10)
-    summary = record(cfg, progress=False)
-    return cfg, root, summary
-
-
 def _load(root, repo_id="local/robodesc"):
     from lerobot.datasets import LeRobotDataset
 

@@ -1,0 +1,165 @@
+"""Check a robodesc dataset end to end.
+
+    python -m dataset_builder.validate data/robodesc
+
+Checks the schema and feature names, every episode's frame count, that video frames decode at each
+episode's first and last timestamp, that tags are valid and agree with what the inverse template engine
+reads from the canonical sentence and from every paraphrase, and that seeds are unique. Prints one line
+per problem (with the episode index) and exits 0 only if everything passes; a folder that is not a
+LeRobotDataset (or a corrupt one) gets a clear error, not a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dataset_builder import features as F
+from dataset_builder.language import parse
+from dataset_builder.language.schema import validate_tags
+from dataset_builder.world.sim import STATE_NAMES
+
+logger = logging.getLogger(__name__)
+
+
+class DatasetError(ValueError):
+    """The folder is not a (readable) robodesc dataset."""
+
+
+@dataclass
+class Report:
+    """Problems found, by episode (-1 = dataset-level)."""
+
+    root: Path
+    episodes: int = 0
+    problems: list[tuple[int, str]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def add(self, episode: int, msg: str) -> None:
+        self.problems.append((episode, msg))
+
+    def text(self) -> str:
+        lines = [f"{'episode ' + str(e) if e >= 0 else 'dataset'}: {m}" for e, m in self.problems]
+        verdict = "OK" if self.ok else f"{len(self.problems)} problem(s)"
+        return "\n".join([*lines, f"{self.root}: {self.episodes} episodes checked, {verdict}"])
+
+
+def _open(root: Path, repo_id: str | None):
+    if not root.is_dir():
+        raise DatasetError(f"{root} is not a folder")
+    info = root / "meta" / "info.json"
+    if not info.is_file():
+        raise DatasetError(f"{root} is not a LeRobotDataset (no meta/info.json)")
+    try:
+        meta = json.loads(info.read_text())
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{info} is not valid JSON ({e})") from None
+    if meta.get("codebase_version") != "v3.0":
+        raise DatasetError(f"{root}: LeRobotDataset format {meta.get('codebase_version')!r}, expected 'v3.0'")
+    from lerobot.datasets import LeRobotDataset
+
+    try:
+        return LeRobotDataset(repo_id or "local/robodesc", root=root, video_backend="pyav")
+    except Exception as e:  # lerobot raises many kinds on corrupt files; name the dataset and the cause
+        raise DatasetError(f"{root} could not be loaded by LeRobotDataset: {type(e).__name__}: {e}") from None
+
+
+def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = True) -> Report:
+    """Validates a dataset; see the module docstring for what is checked."""
+    root = Path(root)
+    ds = _open(root, repo_id)
+    rep = Report(root=root, episodes=ds.meta.total_episodes)
+    feats = ds.meta.features
+    missing = [k for k in F.REQUIRED_KEYS if k not in feats]
+    if missing:
+        rep.add(-1, f"missing features {missing}; this is not a robodesc dataset (has {sorted(feats)})")
+        return rep
+    for key in (F.OBS_STATE, F.ACTION):
+        if list(feats[key]["names"]) != list(STATE_NAMES) or tuple(feats[key]["shape"]) != (14,):
+            rep.add(
+                -1, f"{key}: names/shape {feats[key]['names']} {feats[key]['shape']} differ from the schema"
+            )
+    if feats[F.OBS_IMAGE]["dtype"] != "video":
+        rep.add(-1, f"{F.OBS_IMAGE} is stored as {feats[F.OBS_IMAGE]['dtype']!r}, expected video")
+    if not (root / "meta" / F.PROVENANCE_FILE).is_file():
+        rep.add(-1, f"meta/{F.PROVENANCE_FILE} (provenance) is missing")
+    table = ds.hf_dataset.select_columns(["episode_index", F.TAGS, F.CAPTIONS, F.SEED, "task_index"]).data
+    ep_col = table.column("episode_index").to_pylist()
+    counts = Counter(ep_col)
+    firsts: dict[int, int] = {}
+    for i, e in enumerate(ep_col):
+        firsts.setdefault(e, i)
+    seeds: dict[int, int] = {}
+    task_of = {int(i): str(t) for t, i in zip(ds.meta.tasks.index, ds.meta.tasks["task_index"], strict=True)}
+    for e in range(ds.meta.total_episodes):
+        ep = ds.meta.episodes[e]
+        length = int(ep["length"])
+        if counts.get(e, 0) != length:
+            rep.add(e, f"{counts.get(e, 0)} frames in data, meta says {length}")
+        if e not in firsts:
+            continue
+        row = firsts[e]
+        try:
+            tags = validate_tags(json.loads(table.column(F.TAGS)[row].as_py()))
+            captions = json.loads(table.column(F.CAPTIONS)[row].as_py())
+        except (ValueError, TypeError) as err:
+            rep.add(e, f"bad tags or captions: {err}")
+            continue
+        canonical = task_of.get(int(table.column("task_index")[row].as_py()))
+        for name, sentence in [
+            ("canonical task", canonical),
+            *[(f"caption {k}", c) for k, c in enumerate(captions)],
+        ]:
+            if sentence is None:
+                rep.add(e, f"{name} missing")
+            elif parse(sentence, task=tags["task"]) != tags:
+                rep.add(
+                    e, f"{name} {sentence!r} reads as {parse(sentence, task=tags['task'])}, tags say {tags}"
+                )
+        if len(captions) != 4:
+            rep.add(e, f"{len(captions)} paraphrases, expected 4")
+        seed = int(table.column(F.SEED)[row].as_py())
+        if seed in seeds:
+            rep.add(e, f"seed {seed} already used by episode {seeds[seed]}")
+        seeds[seed] = e
+        if decode_video:
+            for idx in (int(ep["dataset_from_index"]), int(ep["dataset_to_index"]) - 1):
+                try:
+                    img = ds[idx][F.OBS_IMAGE]
+                    if tuple(img.shape[-2:]) != tuple(feats[F.OBS_IMAGE]["shape"][:2]):
+                        rep.add(e, f"frame {idx} decodes to shape {tuple(img.shape)}")
+                except Exception as err:  # noqa: BLE001 - any decoder failure is a problem to report
+                    rep.add(e, f"video frame {idx} does not decode: {type(err).__name__}: {err}")
+    return rep
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: `python -m dataset_builder.validate ROOT [--repo-id ID] [--no-video]`."""
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m dataset_builder.validate", description=__doc__.splitlines()[0]
+    )
+    p.add_argument("root")
+    p.add_argument("--repo-id", default=None)
+    p.add_argument("--no-video", action="store_true", help="skip decoding first/last frames")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    try:
+        rep = validate(args.root, args.repo_id, decode_video=not args.no_video)
+    except DatasetError as e:
+        print(f"error: {e}", file=sys.stderr)  # noqa: T201
+        return 2
+    print(rep.text())  # noqa: T201
+    return 0 if rep.ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
