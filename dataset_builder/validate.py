@@ -40,12 +40,15 @@ class Report:
 
     @property
     def ok(self) -> bool:
+        """True when no problem was found."""
         return not self.problems
 
     def add(self, episode: int, msg: str) -> None:
+        """Records a problem of an episode (-1: the dataset as a whole)."""
         self.problems.append((episode, msg))
 
     def text(self) -> str:
+        """One line per problem, then a verdict."""
         lines = [f"{'episode ' + str(e) if e >= 0 else 'dataset'}: {m}" for e, m in self.problems]
         verdict = "OK" if self.ok else f"{len(self.problems)} problem(s)"
         return "\n".join([*lines, f"{self.root}: {self.episodes} episodes checked, {verdict}"])

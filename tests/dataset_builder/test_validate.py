@@ -62,8 +62,8 @@ def test_duplicate_seed_is_reported(recorded, tmp_path):
 
 
 def test_foreign_dataset_is_named_not_a_robodesc_dataset(tmp_path):
-    from lerobot.datasets import LeRobotDataset
     import numpy as np
+    from lerobot.datasets import LeRobotDataset
 
     ds = LeRobotDataset.create(
         "other/ds",
