@@ -318,6 +318,7 @@ def write_episode(ds, ep, captions) -> None:
 def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
     """Records `cfg.episodes` episodes (continuing a partial dataset at the same root)."""
     from dataset_builder.episode import WorldPool, run_episode
+    from cards.dataset_card import write_dataset_card
     from dataset_builder.language_rows import write_task_aug_rows
 
     tasks, choices = cfg.task_list(), cfg.choices()
@@ -359,6 +360,7 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
         total = ds.meta.total_episodes
         write_provenance(summary.root, cfg, episodes_done=total)
     write_task_aug_rows(summary.root)
+    write_dataset_card(summary.root)
     summary.wall_s = time.perf_counter() - t0
     return summary
 

@@ -146,3 +146,15 @@ def test_cli_exit_code_and_message_on_bad_input(tmp_path, capsys):
     )
     assert proc.returncode == 2 and "--episodes" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "y").exists()
+
+
+def test_dataset_card_is_rendered_from_the_dataset(recorded):
+    from huggingface_hub import DatasetCard
+
+    cfg, root, _ = recorded
+    card = DatasetCard.load(root / "README.md")
+    assert card.data.license == "apache-2.0" and "LeRobot" in card.data.tags
+    text = card.text
+    assert "| pick | 2 |" in text and "| exchange | 1 |" in text
+    assert 'LeRobotDataset("local/robodesc"' in text and "mastersthesis" in text
+    assert "robosuite 1.5.1" in text and "--episodes 3" in text

@@ -1,0 +1,119 @@
+"""The dataset card, rendered from the dataset itself (counts, tags, provenance).
+
+    python -m cards.dataset_card data/robodesc      # writes data/robodesc/README.md
+
+The recorder renders it after every run, so the card always describes the data beside it. The template
+(`cards/templates/dataset_card.md`) is package data rendered with huggingface_hub's
+`DatasetCard.from_template`, the way lerobot renders its own card.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections import Counter, defaultdict
+from importlib import resources
+from pathlib import Path
+
+from dataset_builder import features as F
+
+LICENSE = "apache-2.0"
+
+
+def card_fields(root: Path) -> dict:
+    """The template's fields, read from the dataset at `root` (meta + the tags column)."""
+    import pyarrow.parquet as pq
+
+    info = json.loads((root / "meta" / "info.json").read_text())
+    prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
+    rc = prov["record_config"]
+    per_task: Counter = Counter()
+    per_tag: dict[str, Counter] = defaultdict(Counter)
+    example = None
+    seen = set()
+    for path in sorted((root / "data").rglob("*.parquet")):
+        t = pq.read_table(path, columns=["episode_index", F.TAGS])
+        for e, tags_json in zip(
+            t.column("episode_index").to_pylist(), t.column(F.TAGS).to_pylist(), strict=True
+        ):
+            if e in seen:
+                continue
+            seen.add(e)
+            tags = json.loads(tags_json)
+            example = example or tags
+            per_task[tags["task"]] += 1
+            for k, v in tags.items():
+                if k not in ("task", "action"):
+                    per_tag[k][v] += 1
+    tasks_df = pq.read_table(root / "meta" / "tasks.parquet").to_pandas()
+    example_task = str(tasks_df.index[0] if "task" not in tasks_df.columns else tasks_df["task"].iloc[0])
+    condition = rc.get("condition", "standard") or "standard"
+    return {
+        "pretty_name": f"robodesc: {', '.join(prov['record_config']['tasks_resolved'])} ({rc['split']})",
+        "repo_id": rc["repo_id"],
+        "local": rc["repo_id"].startswith("local/"),
+        "tasks": rc["tasks_resolved"],
+        "n_episodes": info["total_episodes"],
+        "n_frames": info["total_frames"],
+        "fps": info["fps"],
+        "control_hz": prov["scene"]["control_hz"],
+        "record_every": prov["scene"]["record_every"],
+        "split": rc["split"],
+        "split_offset": prov["seeding"]["split_offsets"][rc["split"]],
+        "condition": condition,
+        "objects": rc["objects"].split(",") if rc["objects"] != "all" else ["all five"],
+        "colors": rc["colors"].split(",") if rc["colors"] != "all" else ["all six"],
+        "per_task": dict(sorted(per_task.items())),
+        "per_tag": {k: dict(sorted(v.items())) for k, v in sorted(per_tag.items())},
+        "codec": F.CODEC,
+        "camera_shape": tuple(info["features"][F.OBS_IMAGE]["shape"]),
+        "example_task": example_task,
+        "example_tags": json.dumps(example, sort_keys=True) if example else "{}",
+        "versions": prov["versions"],
+        "seeding": prov["seeding"],
+        "command": "python -m dataset_builder.record "
+        + " ".join(f"--{k} {v}" for k, v in rc.items() if k != "tasks_resolved" and v is not None),
+        "license": LICENSE,
+    }
+
+
+def render_dataset_card(root: str | Path):
+    """Renders the card of the dataset at `root` as a huggingface_hub `DatasetCard`."""
+    from huggingface_hub import DatasetCard, DatasetCardData
+
+    root = Path(root)
+    fields = card_fields(root)
+    data = DatasetCardData(
+        license=LICENSE,
+        pretty_name=fields["pretty_name"],
+        tags=["LeRobot", "robotics", "robodesc", "language", "captioning", "bimanual", "robosuite"],
+        task_categories=["robotics"],
+        configs=[{"config_name": "default", "data_files": "data/*/*.parquet"}],
+    )
+    template = resources.files("cards") / "templates" / "dataset_card.md"
+    return DatasetCard.from_template(data, template_str=template.read_text(), **fields)
+
+
+def write_dataset_card(root: str | Path) -> Path:
+    """Renders and writes `<root>/README.md`; returns its path."""
+    path = Path(root) / "README.md"
+    render_dataset_card(root).save(path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: `python -m cards.dataset_card ROOT`."""
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        print("usage: python -m cards.dataset_card ROOT", file=sys.stderr)  # noqa: T201
+        return 2
+    root = Path(argv[0])
+    if not (root / "meta" / F.PROVENANCE_FILE).is_file():
+        print(f"error: {root} is not a robodesc dataset (no meta/{F.PROVENANCE_FILE})", file=sys.stderr)  # noqa: T201
+        return 2
+    print(write_dataset_card(root))  # noqa: T201
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
