@@ -317,8 +317,8 @@ def write_episode(ds, ep, captions) -> None:
 # ----------------------------------------------------------------------------------------- main loop
 def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
     """Records `cfg.episodes` episodes (continuing a partial dataset at the same root)."""
-    from dataset_builder.episode import WorldPool, run_episode
     from cards.dataset_card import write_dataset_card
+    from dataset_builder.episode import WorldPool, run_episode
     from dataset_builder.language_rows import write_task_aug_rows
 
     tasks, choices = cfg.task_list(), cfg.choices()
