@@ -59,6 +59,11 @@ class RecordConfig:
         objects: Comma-separated graspable objects allowed ("all").
         colors: Comma-separated colors allowed ("all").
         max_attempts: Tries per slot (a new seed each) before the slot is reported as skipped.
+        first_slot: First episode slot of this recording (a shard of a larger recording starts later).
+        workers: Parallel recording processes (> 1 runs seed-range shards as a datatrove pipeline).
+        shard_size: Episodes per shard when sharded (an interrupted shard is re-recorded whole).
+        slurm_partition: If set, launch the shards on this SLURM partition instead of locally.
+        slurm_time: Time limit per SLURM shard job.
     """
 
     # Comma-separated tasks, e.g. "pick,exchange"; "all" = every implemented task
@@ -83,6 +88,16 @@ class RecordConfig:
     colors: str = "all"
     # Tries per episode slot before it is skipped
     max_attempts: int = 5
+    # First episode slot (shards of a larger recording start later)
+    first_slot: int = 0
+    # Parallel recording processes; > 1 records seed-range shards with datatrove, then merges them
+    workers: int = 1
+    # Episodes per shard when sharded
+    shard_size: int = 25
+    # SLURM partition to launch the shards on (default: run locally)
+    slurm_partition: str | None = None
+    # SLURM time limit per shard job
+    slurm_time: str = "04:00:00"
 
     def __post_init__(self):
         if self.episodes <= 0:
@@ -98,7 +113,13 @@ class RecordConfig:
             raise RecordError(f"--camera_size must be between 32 and 1024 pixels; got {self.camera_size}")
         if self.max_attempts <= 0:
             raise RecordError(f"--max_attempts must be positive; got {self.max_attempts}")
-        if self.seed < 0 or self.seed + self.episodes > ATTEMPT_STRIDE:
+        if self.first_slot < 0:
+            raise RecordError(f"--first_slot must be >= 0; got {self.first_slot}")
+        if self.workers <= 0 or self.shard_size <= 0:
+            raise RecordError(
+                f"--workers and --shard_size must be positive; got {self.workers}, {self.shard_size}"
+            )
+        if self.seed < 0 or self.seed + self.first_slot + self.episodes > ATTEMPT_STRIDE:
             raise RecordError(f"--seed must be in [0, {ATTEMPT_STRIDE - self.episodes}]; got {self.seed}")
         self.task_list()
         self.choices()
@@ -133,6 +154,10 @@ class RecordConfig:
         from lerobot.utils.constants import HF_LEROBOT_HOME
 
         return HF_LEROBOT_HOME / self.repo_id
+
+    def slots(self) -> range:
+        """The episode slots of this recording."""
+        return range(self.first_slot, self.first_slot + self.episodes)
 
     def slot_seed(self, slot: int, attempt: int = 0) -> int:
         """The seed of try `attempt` of episode slot `slot`."""
@@ -223,8 +248,14 @@ def open_dataset(cfg: RecordConfig):
                 f"--root {root} holds a dataset recorded with other settings {diff} (theirs, yours); "
                 "use another --root. Nothing was changed."
             )
-        ds = LeRobotDataset.resume(cfg.repo_id, root=root, video_backend="pyav")
-        return ds, ds.meta.total_episodes
+        try:
+            ds = LeRobotDataset.resume(cfg.repo_id, root=root, video_backend="pyav")
+        except Exception as e:  # e.g. parquet files without footers after a SIGKILL
+            raise RecordError(
+                f"--root {root} holds a dataset that cannot be resumed ({type(e).__name__}: {e}); it was "
+                "probably killed mid-write. Move it aside; `--workers N` records crash-safe shards."
+            ) from None
+        return ds, int(prov.get("next_slot", cfg.first_slot + ds.meta.total_episodes))
     if root.exists():
         root.rmdir()  # an empty folder: LeRobotDataset.create wants to make it itself
     ds = LeRobotDataset.create(
@@ -238,8 +269,8 @@ def open_dataset(cfg: RecordConfig):
         encoder_threads=1,
         video_backend="pyav",
     )
-    write_provenance(root, cfg, episodes_done=0)
-    return ds, 0
+    write_provenance(root, cfg, episodes_done=0, next_slot=cfg.first_slot)
+    return ds, cfg.first_slot
 
 
 def _comparable(cfg: RecordConfig) -> dict:
@@ -247,11 +278,11 @@ def _comparable(cfg: RecordConfig) -> dict:
 
 
 def _comparable_dict(d: dict) -> dict:
-    keys = ("tasks", "seed", "split", "camera_size", "fps", "objects", "colors", "repo_id")
+    keys = ("tasks", "seed", "split", "camera_size", "fps", "objects", "colors", "repo_id", "first_slot")
     return {k: d.get(k) for k in keys}
 
 
-def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int) -> None:
+def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slot: int) -> None:
     """meta/robodesc.json: enough to regenerate any episode from its seed (robomimic-style env meta)."""
     import importlib.metadata as md
 
@@ -281,6 +312,7 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int) -> None:
             "location_jitter": JITTER,
         },
         "episodes_done": episodes_done,
+        "next_slot": next_slot,
         "python": sys.version.split()[0],
     }
     path = root / "meta" / F.PROVENANCE_FILE
@@ -322,21 +354,26 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
     from dataset_builder.language_rows import write_task_aug_rows
 
     tasks, choices = cfg.task_list(), cfg.choices()
-    ds, done = open_dataset(cfg)
-    summary = RecordSummary(root=cfg.dataset_root(), resumed_from=done)
-    if done >= cfg.episodes:
-        logger.info(
-            "%s already holds %d episodes (asked for %d): nothing to do", summary.root, done, cfg.episodes
-        )
+    ds, next_slot = open_dataset(cfg)
+    end = cfg.slots().stop
+    summary = RecordSummary(root=cfg.dataset_root(), resumed_from=next_slot - cfg.first_slot)
+    if next_slot >= end:
+        logger.info("%s already holds slots up to %d: nothing to do", summary.root, end)
         ds.finalize()
         return summary
     worlds = WorldPool(camera_size=cfg.camera_size)
     every = CONTROL_HZ // cfg.fps
     t0 = time.perf_counter()
-    bar = tqdm(total=cfg.episodes, initial=done, desc="recording", unit="ep", disable=not progress)
+    bar = tqdm(
+        total=cfg.episodes,
+        initial=next_slot - cfg.first_slot,
+        desc="recording",
+        unit="ep",
+        disable=not progress,
+    )
     try:
-        for slot in range(done, cfg.episodes):
-            task = tasks[slot % len(tasks)]
+        for slot in range(next_slot, end):
+            task = tasks[slot % len(tasks)]  # the global slot decides: shards record the same episodes
             for attempt in range(cfg.max_attempts):
                 seed = cfg.slot_seed(slot, attempt)
                 ep = run_episode(worlds.get(task), task, seed, choices, record_every=every)
@@ -347,8 +384,10 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
                 logger.warning("slot %d %s seed %d failed: %s", slot, task.value, seed, ep.reason)
             else:
                 summary.skipped.append(slot)
+                next_slot = slot + 1
                 continue
             write_episode(ds, ep, generate(ep.tags, seed=ep.seed))
+            next_slot = slot + 1
             summary.recorded[task] += 1
             bar.update(1)
             rates = {t.value[:4]: f"{summary.success_rate(t):.2f}" for t in summary.attempts}
@@ -357,8 +396,7 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
         bar.close()
         ds.finalize()
         worlds.close()
-        total = ds.meta.total_episodes
-        write_provenance(summary.root, cfg, episodes_done=total)
+        write_provenance(summary.root, cfg, episodes_done=ds.meta.total_episodes, next_slot=next_slot)
     write_task_aug_rows(summary.root)
     write_dataset_card(summary.root)
     summary.wall_s = time.perf_counter() - t0
@@ -370,7 +408,16 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         cfg = parse_config(RecordConfig, argv)
-        summary = record(cfg)
+        if cfg.workers > 1 or cfg.slurm_partition:
+            from dataset_builder.distributed import record_sharded
+
+            root = record_sharded(cfg, local=cfg.slurm_partition is None)
+            if root is None:
+                print("shards launched on SLURM; rerun this command when they are done to merge")  # noqa: T201
+                return 0
+            summary = RecordSummary(root=root)
+        else:
+            summary = record(cfg)
     except RecordError as e:
         print(f"error: {e}", file=sys.stderr)  # noqa: T201
         return 2

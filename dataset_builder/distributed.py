@@ -1,0 +1,169 @@
+"""Recording on several processes or a cluster: seed-range shards as a datatrove pipeline, then a merge.
+
+    python -m dataset_builder.record --episodes 10000 --workers 2            # this machine
+    python -m dataset_builder.record --episodes 10000 --slurm_partition cpu  # a SLURM cluster
+
+Each datatrove task `rank` records the global episode slots [rank * shard_size, (rank + 1) * shard_size)
+into its own LeRobotDataset under `<root>.shards/shard-<rank>`; slot k always gets task
+`tasks[k % len(tasks)]` and seed `split offset + seed + k`, so the data is the same whatever the number
+of workers. datatrove marks finished tasks as completed and skips them on a rerun; a shard interrupted
+mid-way is resumed by the recorder, or, if it was killed so hard that its files are unreadable, moved
+aside and re-recorded whole. When every shard is complete, lerobot's `aggregate_datasets` merges them
+into `<root>` (as lerobot's own `examples/port_datasets/slurm_aggregate_shards.py` does), and the merged
+dataset gets its provenance, language rows and card.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import shutil
+import time
+from pathlib import Path
+
+from datatrove.pipeline.base import PipelineStep
+
+from dataset_builder import features as F
+
+logger = logging.getLogger(__name__)
+
+
+def shard_dir(root: Path) -> Path:
+    """Where the shards of the dataset at `root` are recorded."""
+    return root.parent / f"{root.name}.shards"
+
+
+def n_shards(episodes: int, shard_size: int) -> int:
+    """Number of shards of a recording."""
+    return math.ceil(episodes / shard_size)
+
+
+class RecordShard(PipelineStep):
+    """datatrove step: records the episode slots of one shard (`rank`)."""
+
+    name = "record shard"
+    type = "robodesc"
+
+    def __init__(self, config: dict):
+        super().__init__()
+        self.config = config  # a RecordConfig as a plain dict (pickled to the workers)
+
+    def shard_config(self, rank: int):
+        """The RecordConfig of shard `rank`."""
+        from dataset_builder.record import RecordConfig
+
+        c = dict(self.config)
+        size, total = c["shard_size"], c["episodes"]
+        first = c["first_slot"] + rank * size
+        root = shard_dir(Path(c["root"])) / f"shard-{rank:05d}"
+        c.update(
+            first_slot=first,
+            episodes=min(size, c["first_slot"] + total - first),
+            root=str(root),
+            workers=1,
+            slurm_partition=None,
+            repo_id=f"{c['repo_id']}_shard{rank:05d}",
+        )
+        return RecordConfig(**c)
+
+    def run(self, data=None, rank: int = 0, world_size: int = 1):
+        """Records the shard (resuming it, or re-recording it when its files are unreadable)."""
+        from dataset_builder.record import record
+
+        cfg = self.shard_config(rank)
+        try:
+            summary = record(cfg, progress=False)
+        except Exception as e:  # a shard killed mid-write: keep its files aside, record it again
+            root = cfg.dataset_root()
+            if not root.exists():
+                raise
+            aside = root.with_name(f"{root.name}.broken-{int(time.time())}")
+            logger.warning(
+                "shard %d unreadable (%s: %s); moved to %s and re-recorded", rank, type(e).__name__, e, aside
+            )
+            shutil.move(root, aside)
+            summary = record(cfg, progress=False)
+        self.stat_update("episodes", value=sum(summary.recorded.values()))
+        yield from ()
+
+
+def make_executor(cfg, local: bool = True):
+    """The datatrove executor of a sharded recording (LocalPipelineExecutor or SlurmPipelineExecutor)."""
+    root = cfg.dataset_root()
+    config = dataclasses.asdict(cfg) | {"root": str(root)}
+    pipeline = [RecordShard(config)]
+    tasks = n_shards(cfg.episodes, cfg.shard_size)
+    logs = str(shard_dir(root) / "logs")
+    if local:
+        from datatrove.executor import LocalPipelineExecutor
+
+        return LocalPipelineExecutor(
+            pipeline, tasks=tasks, workers=cfg.workers, logging_dir=logs, start_method="spawn"
+        )
+    from datatrove.executor import SlurmPipelineExecutor
+
+    return SlurmPipelineExecutor(
+        pipeline,
+        tasks=tasks,
+        workers=cfg.workers if cfg.workers > 1 else -1,
+        time=cfg.slurm_time,
+        partition=cfg.slurm_partition,
+        cpus_per_task=1,
+        mem_per_cpu_gb=4,
+        job_name="robodesc-record",
+        logging_dir=logs,
+        venv_path=str(Path(".venv/bin/activate").resolve()),
+    )
+
+
+def merge_shards(cfg) -> Path:
+    """Aggregates the complete shards into `cfg.dataset_root()`; returns it."""
+    from lerobot.datasets import aggregate_datasets
+
+    from cards.dataset_card import write_dataset_card
+    from dataset_builder.language_rows import write_task_aug_rows
+    from dataset_builder.record import RecordError, write_provenance
+
+    root = cfg.dataset_root()
+    step = RecordShard(dataclasses.asdict(cfg) | {"root": str(root)})
+    shards = [step.shard_config(r) for r in range(n_shards(cfg.episodes, cfg.shard_size))]
+    for s in shards:
+        prov = json.loads((s.dataset_root() / "meta" / F.PROVENANCE_FILE).read_text())
+        if prov["next_slot"] < s.slots().stop:
+            raise RecordError(
+                f"shard {s.dataset_root()} is incomplete (next slot {prov['next_slot']}); rerun"
+            )
+    if root.exists() and any(root.iterdir()):
+        raise RecordError(
+            f"--root {root} already exists; the merged dataset would overwrite it. Nothing changed."
+        )
+    if root.exists():
+        root.rmdir()
+    aggregate_datasets(
+        repo_ids=[s.repo_id for s in shards],
+        aggr_repo_id=cfg.repo_id,
+        roots=[s.dataset_root() for s in shards],
+        aggr_root=root,
+    )
+    from lerobot.datasets import LeRobotDatasetMetadata
+
+    total = LeRobotDatasetMetadata(cfg.repo_id, root=root).total_episodes
+    write_provenance(root, cfg, episodes_done=total, next_slot=cfg.slots().stop)
+    write_task_aug_rows(root)
+    write_dataset_card(root)
+    return root
+
+
+def record_sharded(cfg, local: bool = True) -> Path | None:
+    """Runs (or resumes) a sharded recording; merges when all shards are done (local runs)."""
+    root = cfg.dataset_root()
+    if (root / "meta" / F.PROVENANCE_FILE).is_file():
+        prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
+        if prov.get("next_slot", 0) >= cfg.slots().stop:
+            logger.info("%s is complete: nothing to do", root)
+            return root
+    executor = make_executor(cfg, local=local)
+    executor.run()
+    return merge_shards(cfg) if local else None

@@ -1,0 +1,118 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from dataset_builder import features as F
+from dataset_builder.distributed import make_executor, n_shards, record_sharded
+from dataset_builder.record import RecordConfig
+
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
+
+
+def _episodes(root):
+    from lerobot.datasets import LeRobotDataset
+
+    ds = LeRobotDataset("x/y", root=root, video_backend="pyav")
+    out = []
+    for e in range(ds.meta.total_episodes):
+        ep = ds.meta.episodes[e]
+        a, b = int(ep["dataset_from_index"]), int(ep["dataset_to_index"])
+        cols = ds.hf_dataset.select_columns([F.OBS_STATE, F.ACTION, F.TAGS, F.SEED])[a:b]
+        out.append(
+            {
+                "seed": int(cols[F.SEED][0]),
+                "tags": json.loads(cols[F.TAGS][0]),
+                "states": np.stack([np.asarray(s) for s in cols[F.OBS_STATE]]),
+                "actions": np.stack([np.asarray(s) for s in cols[F.ACTION]]),
+            }
+        )
+    return out
+
+
+def test_sharding_does_not_change_the_data(recorded, tmp_path):
+    cfg, root, _ = recorded
+    sharded = RecordConfig(
+        tasks=cfg.tasks,
+        episodes=cfg.episodes,
+        seed=cfg.seed,
+        fps=cfg.fps,
+        workers=2,
+        shard_size=2,
+        root=str(tmp_path / "merged"),
+    )
+    assert n_shards(sharded.episodes, sharded.shard_size) == 2
+    merged = record_sharded(sharded)
+    one, many = _episodes(root), _episodes(merged)
+    assert [e["seed"] for e in one] == [e["seed"] for e in many] == [cfg.slot_seed(k) for k in range(3)]
+    for x, y in zip(one, many, strict=True):
+        assert x["tags"] == y["tags"]
+        np.testing.assert_array_equal(x["states"], y["states"])
+        np.testing.assert_array_equal(x["actions"], y["actions"])
+    assert record_sharded(sharded) == merged  # complete: a rerun does nothing
+
+
+def test_slurm_pipeline_is_built_without_a_cluster(tmp_path):
+    cfg = RecordConfig(
+        episodes=100,
+        shard_size=25,
+        workers=4,
+        slurm_partition="cpu",
+        slurm_time="02:00:00",
+        root=str(tmp_path / "ds"),
+    )
+    ex = make_executor(cfg, local=False)
+    assert ex.tasks == 4
+    args = ex.get_sbatch_args(max_array=4)
+    assert args["partition"] == "cpu" and args["time"] == "02:00:00" and args["array"] == "0-3%4"
+    script = ex.get_launch_file_contents(args, "srun python -u -c 'launch'")
+    assert "#SBATCH --partition=cpu" in script and ".venv/bin/activate" in script
+    step = ex.pipeline[0]
+    shard3 = step.shard_config(3)
+    assert shard3.first_slot == 75 and shard3.episodes == 25 and shard3.dataset_root().name == "shard-00003"
+
+
+_CMD = [
+    sys.executable,
+    "-m",
+    "dataset_builder.record",
+    "--tasks",
+    "pick",
+    "--episodes",
+    "4",
+    "--workers",
+    "2",
+    "--shard_size",
+    "1",
+    "--seed",
+    "20",
+]
+
+
+def test_sigkill_then_rerun_gives_exactly_n_episodes_without_gaps(tmp_path):
+    root = tmp_path / "ds"
+    cmd = [*_CMD, "--root", str(root)]
+    env = dict(os.environ)
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    shards = root.parent / f"{root.name}.shards"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:  # kill once a shard has written episodes
+        if any(shards.glob("shard-*/data/*/*.parquet")):
+            break
+        time.sleep(0.5)
+    time.sleep(2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (root / "meta" / F.PROVENANCE_FILE).exists()  # not merged yet
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    cfg = RecordConfig(tasks="pick", episodes=4, seed=20)
+    eps = _episodes(root)
+    assert [e["seed"] for e in eps] == [cfg.slot_seed(k) for k in range(4)]
