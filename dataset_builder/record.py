@@ -199,6 +199,7 @@ class RecordSummary:
     skipped: list[int] = field(default_factory=list)
     wall_s: float = 0.0
     resumed_from: int = 0
+    timings: Counter = field(default_factory=Counter)  # seconds: sim, render, write (encode + parquet)
 
     def success_rate(self, task: Task) -> float:
         """Successful episodes / attempts of a task."""
@@ -386,7 +387,11 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
                 summary.skipped.append(slot)
                 next_slot = slot + 1
                 continue
+            t_write = time.perf_counter()
             write_episode(ds, ep, generate(ep.tags, seed=ep.seed))
+            summary.timings["write_s"] += time.perf_counter() - t_write
+            summary.timings["sim_s"] += ep.timings["sim_s"]
+            summary.timings["render_s"] += ep.timings["render_s"]
             next_slot = slot + 1
             summary.recorded[task] += 1
             bar.update(1)
