@@ -63,6 +63,40 @@ class EpisodeSpec:
 
 
 @dataclass
+class ObjectSpec(EpisodeSpec):
+    """An episode about one graspable object placed at a named table location (Pick, Exchange)."""
+
+    object: GraspObject = GraspObject.MUG
+    color: Color = Color.RED
+    location: Location = Location.CENTER
+    xy: tuple[float, float] = (0.0, 0.0)
+    yaw: float = 0.0
+
+    @property
+    def body(self) -> str:
+        """Model name of the object."""
+        return self.object.value.replace(" ", "_")
+
+    def place(self, world) -> None:
+        """Puts the object, in its color, on the table."""
+        world.place(self.body, self.xy, self.yaw, self.color)
+
+
+def sample_object_fields(rng: np.random.Generator, choices: Choices, locations) -> dict:
+    """Draws object, color, location (from `locations`), position and heading, in a fixed order."""
+    locations = list(locations)
+    loc = locations[int(rng.integers(len(locations)))]
+    xy = location_xy(loc, rng)
+    return {
+        "object": choices.pick_object(rng),
+        "color": choices.pick_color(rng),
+        "location": loc,
+        "xy": (float(xy[0]), float(xy[1])),
+        "yaw": float(rng.uniform(-YAW_RANGE, YAW_RANGE)),
+    }
+
+
+@dataclass
 class Choices:
     """Which objects and colors a recording may use (all by default; narrowed by CLI flags or splits).
 

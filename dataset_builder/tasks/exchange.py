@@ -6,17 +6,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task
+from dataset_builder.language.schema import Agent, Location, Task
 from dataset_builder.tasks.base import (
     GRASPABLE,
-    YAW_RANGE,
     Choices,
-    EpisodeSpec,
+    ObjectSpec,
     TaskBase,
-    location_xy,
     pick_agent,
+    sample_object_fields,
 )
-from dataset_builder.world.scene import object_name
 from policies_free_scripts import exchange as exchange_expert
 from policies_free_scripts.common import other
 
@@ -24,23 +22,15 @@ ABOVE_TABLE = 0.10  # success: the object's bottom ends at least this far above 
 
 
 @dataclass
-class ExchangeSpec(EpisodeSpec):
+class ExchangeSpec(ObjectSpec):
     """One Exchange episode (agent1 = giver, agent2 = receiver)."""
 
-    giver: Agent
-    object: GraspObject
-    color: Color
-    location: Location
-    xy: tuple[float, float] = (0.0, 0.0)
-    yaw: float = 0.0
+    giver: Agent = Agent.LEFT
 
     @property
     def receiver(self) -> Agent:
+        """The robot that ends up holding the object."""
         return other(self.giver)
-
-    @property
-    def body(self) -> str:
-        return object_name(self.object.value)
 
 
 class ExchangeTask(TaskBase):
@@ -53,26 +43,16 @@ class ExchangeTask(TaskBase):
     def sample(self, rng: np.random.Generator, choices: Choices) -> ExchangeSpec:
         giver = pick_agent(rng)
         # the object starts on the giver's half of the table (the giver reaches it without crossing over)
-        side_locs = [
+        side = [
             loc
             for loc in Location
             if ("left" in loc.value) == (giver is Agent.LEFT)
             and loc not in (Location.CENTER, Location.FRONT, Location.BACK)
         ]
-        loc = side_locs[int(rng.integers(len(side_locs)))]
-        xy = location_xy(loc, rng)
-        return ExchangeSpec(
-            seed=-1,
-            giver=giver,
-            object=choices.pick_object(rng),
-            color=choices.pick_color(rng),
-            location=loc,
-            xy=(float(xy[0]), float(xy[1])),
-            yaw=float(rng.uniform(-YAW_RANGE, YAW_RANGE)),
-        )
+        return ExchangeSpec(seed=-1, giver=giver, **sample_object_fields(rng, choices, side))
 
     def reset_internal(self, world, spec: ExchangeSpec, rng: np.random.Generator) -> None:
-        world.place(spec.body, spec.xy, spec.yaw, spec.color)
+        spec.place(world)
 
     def expert(self, world, spec: ExchangeSpec):
         return exchange_expert.expert(world, spec)

@@ -6,17 +6,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task
+from dataset_builder.language.schema import Agent, Location, Task
 from dataset_builder.tasks.base import (
     GRASPABLE,
-    YAW_RANGE,
     Choices,
-    EpisodeSpec,
+    ObjectSpec,
     TaskBase,
-    location_xy,
     pick_agent,
+    sample_object_fields,
 )
-from dataset_builder.world.scene import object_name
 from policies_free_scripts import pick as pick_expert
 
 LIFTED = 0.10  # success: the object's centre ends at least this far above where it rested
@@ -26,19 +24,10 @@ UNREACHABLE = {Agent.LEFT: Location.BOTTOM_RIGHT, Agent.RIGHT: Location.BOTTOM_L
 
 
 @dataclass
-class PickSpec(EpisodeSpec):
-    """One Pick episode."""
+class PickSpec(ObjectSpec):
+    """One Pick episode: `agent` picks `object` (in `color`) from `location`."""
 
-    agent: Agent
-    object: GraspObject
-    color: Color
-    location: Location
-    xy: tuple[float, float] = (0.0, 0.0)
-    yaw: float = 0.0
-
-    @property
-    def body(self) -> str:
-        return object_name(self.object.value)
+    agent: Agent = Agent.LEFT
 
 
 class PickTask(TaskBase):
@@ -51,20 +40,10 @@ class PickTask(TaskBase):
     def sample(self, rng: np.random.Generator, choices: Choices) -> PickSpec:
         agent = pick_agent(rng)
         locs = [loc for loc in Location if loc is not UNREACHABLE[agent]]
-        loc = locs[int(rng.integers(len(locs)))]
-        xy = location_xy(loc, rng)
-        return PickSpec(
-            seed=-1,
-            agent=agent,
-            object=choices.pick_object(rng),
-            color=choices.pick_color(rng),
-            location=loc,
-            xy=(float(xy[0]), float(xy[1])),
-            yaw=float(rng.uniform(-YAW_RANGE, YAW_RANGE)),
-        )
+        return PickSpec(seed=-1, agent=agent, **sample_object_fields(rng, choices, locs))
 
     def reset_internal(self, world, spec: PickSpec, rng: np.random.Generator) -> None:
-        world.place(spec.body, spec.xy, spec.yaw, spec.color)
+        spec.place(world)
         self._rest_z = None
 
     def expert(self, world, spec: PickSpec):
