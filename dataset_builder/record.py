@@ -11,6 +11,8 @@ Data flow:
     --> finalize --> paraphrases as `task_aug` rows in language_persistent --> meta/robodesc.json
 
 Loading it back: `LeRobotDataset("local/robodesc", root="data/robodesc")` (no network needed).
+Add `--push_to_hub your-name/robodesc` to upload the finished dataset (`dataset_builder.push`); the default
+never uploads.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import logging
 import sys
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import draccus
@@ -30,6 +32,7 @@ from tqdm import tqdm
 from dataset_builder import features as F
 from dataset_builder.language import generate
 from dataset_builder.language.schema import Color, GraspObject, Task
+from dataset_builder.push import PushError, check_push_target, push_dataset
 from dataset_builder.tasks import TASKS, Choices
 
 logger = logging.getLogger(__name__)
@@ -45,25 +48,9 @@ class RecordError(ValueError):
 
 @dataclass
 class RecordConfig:
-    """Configuration of `python -m dataset_builder.record`.
+    """Configuration of `python -m dataset_builder.record` (each field is documented by the comment above it).
 
-    Attributes:
-        tasks: Comma-separated tasks to record, balanced round-robin ("all" = every implemented task).
-        episodes: Number of episodes to record in total.
-        root: Dataset folder; default `$HF_LEROBOT_HOME/<repo_id>` (lerobot's default).
-        repo_id: Dataset repository id.
-        seed: Base seed; slot k uses seed `split offset + seed + k`.
-        split: Which seed range: "train" or "test" (disjoint).
-        camera_size: Side of the square front-camera images (pixels).
-        fps: Dataset frame rate; a divisor of the 20 Hz control rate (every 20/fps-th step is kept).
-        objects: Comma-separated graspable objects allowed ("all").
-        colors: Comma-separated colors allowed ("all").
-        max_attempts: Tries per slot (a new seed each) before the slot is reported as skipped.
-        first_slot: First episode slot of this recording (a shard of a larger recording starts later).
-        workers: Parallel recording processes (> 1 runs seed-range shards as a datatrove pipeline).
-        shard_size: Episodes per shard when sharded (an interrupted shard is re-recorded whole).
-        slurm_partition: If set, launch the shards on this SLURM partition instead of locally.
-        slurm_time: Time limit per SLURM shard job.
+    Slot k of a recording gets task `tasks[k % len(tasks)]` and seed `split offset + seed + k`.
     """
 
     # Comma-separated tasks, e.g. "pick,exchange"; "all" = every implemented task
@@ -104,8 +91,9 @@ class RecordConfig:
             raise RecordError(f"--episodes must be a positive number of episodes; got {self.episodes}")
         if self.split not in SPLIT_OFFSETS:
             raise RecordError(f"--split must be one of {sorted(SPLIT_OFFSETS)}; got {self.split!r}")
-        if self.fps <= 0 or CONTROL_HZ % self.fps:
-            valid = [f for f in range(1, CONTROL_HZ + 1) if CONTROL_HZ % f == 0]
+        # (no percent signs in this class body: draccus puts trailing source into argparse help strings)
+        if self.fps <= 0 or divmod(CONTROL_HZ, self.fps)[1]:
+            valid = [f for f in range(1, CONTROL_HZ + 1) if not divmod(CONTROL_HZ, f)[1]]
             raise RecordError(
                 f"--fps must divide the {CONTROL_HZ} Hz control rate, one of {valid}; got {self.fps}"
             )
@@ -162,6 +150,22 @@ class RecordConfig:
     def slot_seed(self, slot: int, attempt: int = 0) -> int:
         """The seed of try `attempt` of episode slot `slot`."""
         return SPLIT_OFFSETS[self.split] + self.seed + slot + attempt * ATTEMPT_STRIDE
+
+
+@dataclass
+class RecordCLIConfig(RecordConfig):
+    """`python -m dataset_builder.record` options: a RecordConfig plus what to do once it is recorded.
+
+    Attributes:
+        push_to_hub: Hub dataset repo (`namespace/name`) to upload the finished dataset to (None: never).
+    """
+
+    # Upload the finished dataset to this Hub dataset repo, e.g. "your-name/robodesc" (default: never)
+    push_to_hub: str | None = None
+
+    def recording(self) -> RecordConfig:
+        """The RecordConfig part: what provenance records (uploading is not part of how the data was made)."""
+        return RecordConfig(**{f.name: getattr(self, f.name) for f in fields(RecordConfig)})
 
 
 def parse_config(cls, argv: list[str] | None):
@@ -412,17 +416,25 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point: records, prints the summary and how to load the dataset."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
-        cfg = parse_config(RecordConfig, argv)
+        cli = parse_config(RecordCLIConfig, argv)
+        cfg = cli.recording()
+        if cli.push_to_hub is not None:
+            check_push_target(cli.push_to_hub)  # before hours of recording, not after
         if cfg.workers > 1 or cfg.slurm_partition:
             from dataset_builder.distributed import record_sharded
 
             root = record_sharded(cfg, local=cfg.slurm_partition is None)
             if root is None:
                 print("shards launched on SLURM; rerun this command when they are done to merge")  # noqa: T201
+                if cli.push_to_hub is not None:
+                    print("--push_to_hub: nothing uploaded yet; the rerun that merges uploads")  # noqa: T201
                 return 0
             summary = RecordSummary(root=root)
         else:
             summary = record(cfg)
+    except PushError as e:
+        print(f"error: --push_to_hub: {e}; nothing was recorded", file=sys.stderr)  # noqa: T201
+        return 2
     except RecordError as e:
         print(f"error: {e}", file=sys.stderr)  # noqa: T201
         return 2
@@ -431,6 +443,28 @@ def main(argv: list[str] | None = None) -> int:
         f"load it with:\n  from lerobot.datasets import LeRobotDataset\n"
         f"  ds = LeRobotDataset({cfg.repo_id!r}, root={str(summary.root)!r})"
     )
+    if cli.push_to_hub is not None:
+        return push_recording(summary.root, cli.push_to_hub)
+    return 0
+
+
+# ----------------------------------------------------------------------------------------- --push_to_hub
+def push_recording(root: Path, repo_id: str) -> int:
+    """Uploads a finished recording (`dataset_builder.push`); a failed upload keeps the recording.
+
+    Returns:
+        The exit code: 0 uploaded, 3 recorded but not uploaded (the message says how to retry).
+    """
+    try:
+        url = push_dataset(root, repo_id)
+    except PushError as e:
+        print(  # noqa: T201
+            f"error: {e}\nThe recording at {root} is complete and kept. Upload it later with:\n"
+            f"  python -m dataset_builder.push {root} --repo-id {repo_id}",
+            file=sys.stderr,
+        )
+        return 3
+    print(f"uploaded to {url}")  # noqa: T201
     return 0
 
 

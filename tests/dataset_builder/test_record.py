@@ -158,3 +158,13 @@ def test_dataset_card_is_rendered_from_the_dataset(recorded):
     assert "| pick | 2 |" in text and "| exchange | 1 |" in text
     assert 'LeRobotDataset("local/robodesc"' in text and "mastersthesis" in text
     assert "robosuite 1.5.1" in text and "--episodes 3" in text
+
+
+def test_cli_help_lists_the_flags():
+    proc = subprocess.run(
+        [sys.executable, "-m", "dataset_builder.record", "--help"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr[-500:]
+    for flag in ("--tasks", "--episodes", "--root", "--seed", "--workers", "--fps", "--push_to_hub"):
+        assert flag in proc.stdout
+    assert "Total number of episodes" in proc.stdout
