@@ -42,13 +42,12 @@ class ExchangeTask(TaskBase):
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> ExchangeSpec:
         giver = pick_agent(rng)
-        # the object starts on the giver's half of the table (the giver reaches it without crossing over)
-        side = [
-            loc
-            for loc in Location
-            if ("left" in loc.value) == (giver is Agent.LEFT)
-            and loc not in (Location.CENTER, Location.FRONT, Location.BACK)
-        ]
+        # the object starts on the giver's half of the table, not in the back corner under the giver's parked
+        # gripper (the failures of a 200-episode bench clustered there; Exchange has no direction tag)
+        if giver is Agent.LEFT:
+            side = [Location.LEFT, Location.TOP_LEFT]
+        else:
+            side = [Location.RIGHT, Location.TOP_RIGHT]
         return ExchangeSpec(seed=-1, giver=giver, **sample_object_fields(rng, choices, side))
 
     def reset_internal(self, world, spec: ExchangeSpec, rng: np.random.Generator) -> None:
