@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import mujoco
 import numpy as np
 
 from dataset_builder.language.schema import Agent
@@ -105,3 +106,44 @@ class Motion:
     def top_down(self, yaw: float) -> np.ndarray:
         """Grip rotation pointing down, fingers closing across an object of heading `yaw`."""
         return grip_rotation(DOWN, closing_dir(yaw))
+
+    def line(self, side: Agent, pos, R, steps: int) -> Actions:
+        """Moves one arm's grip site along a straight line, orientation slerped, over `steps` steps.
+
+        IK at every control step, warm-started from the previous solution, so the tool keeps a controlled
+        orientation on the way (a joint-space segment between two upright poses tilts in between, which
+        spills what an open container holds). Smoothstep timing over 80% of the steps, like `move`.
+        """
+        ik = self.ik[side]
+        p0, R0 = ik._fk(self.q[side])
+        p1 = np.asarray(pos, float)
+        q0, q1 = _quat(R0), _quat(np.asarray(R, float))
+        n_move = max(1, int(round(0.8 * steps)))
+        for t in range(steps):
+            s = min(1.0, (t + 1) / n_move)
+            s = s * s * (3 - 2 * s)
+            Rs = np.empty(9)
+            mujoco.mju_quat2Mat(Rs, _slerp(q0, q1, s))
+            r = ik.solve(p0 + s * (p1 - p0), Rs.reshape(3, 3), self.q[side])
+            if not r.ok:
+                raise PlanningError(f"{side.value}: no IK solution on the line to {np.round(p1, 3).tolist()}")
+            self.q[side] = r.q
+            yield self.action()
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).reshape(-1))
+    return q
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    """Spherical interpolation between unit quaternions (shortest way)."""
+    d = float(q0 @ q1)
+    if d < 0.0:
+        q1, d = -q1, -d
+    if d > 0.9995:
+        q = q0 + s * (q1 - q0)
+        return q / np.linalg.norm(q)
+    th = np.arccos(d)
+    return (np.sin((1 - s) * th) * q0 + np.sin(s * th) * q1) / np.sin(th)

@@ -2,9 +2,12 @@
 
     python -m robodesc.demo --output_dir demo_output
 
-Records a few episodes of every implemented task into `<output_dir>/dataset` (a LeRobotDataset) and
-says where it is and how to load it. Each stage is skipped when its output is already complete, so an
-interrupted demo continues where it stopped.
+Records a few episodes of every implemented task into `<output_dir>/dataset` (a LeRobotDataset, with
+its card) and a disjoint test split into `<output_dir>/dataset_test`, validates both, trains the
+captioner for a few steps (`<output_dir>/model`) and evaluates it on the test split
+(`<output_dir>/eval/results.json`, `results.md`, figures). A few steps on a handful of episodes shows
+the pipeline, not the quality: see the README for the full-size commands and numbers. Recording
+resumes where an interrupted demo stopped.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ class DemoConfig:
         output_dir: Where everything goes.
         episodes_per_task: Episodes recorded per implemented task.
         seed: Base seed of the recording.
+        test_episodes_per_task: Test-split episodes per implemented task.
+        train_steps: Training steps of the captioner (0: record only).
     """
 
     # Where the dataset (and later the model and cards) go
@@ -35,6 +40,10 @@ class DemoConfig:
     episodes_per_task: int = 2
     # Base seed of the recording
     seed: int = 0
+    # Test-split episodes per implemented task
+    test_episodes_per_task: int = 1
+    # Training steps of the captioner (0: record only)
+    train_steps: int = 60
 
     def __post_init__(self):
         if self.episodes_per_task <= 0:
@@ -45,6 +54,7 @@ def run(cfg: DemoConfig) -> dict:
     """Runs the demo stages; returns what each produced."""
     from dataset_builder.record import RecordConfig, record
     from dataset_builder.tasks import TASKS
+    from dataset_builder.validate import validate
 
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -56,15 +66,62 @@ def run(cfg: DemoConfig) -> dict:
         repo_id="local/robodesc_demo",
         seed=cfg.seed,
     )
-    summary = record(rec)
-    print(summary.report())  # noqa: T201
+    test = RecordConfig(
+        tasks="all",
+        episodes=cfg.test_episodes_per_task * n_tasks,
+        split="test",
+        root=str(out / "dataset_test"),
+        repo_id="local/robodesc_demo_test",
+        seed=cfg.seed,
+    )
+    results: dict = {"dataset": rec.dataset_root(), "test_dataset": test.dataset_root()}
+    for c in (rec, test):
+        summary = record(c)
+        print(summary.report())  # noqa: T201
+        report = validate(c.dataset_root())
+        print(report.text().splitlines()[-1])  # noqa: T201
     print(  # noqa: T201
         "\nLoad the dataset with:\n"
         "  from lerobot.datasets import LeRobotDataset\n"
         f"  ds = LeRobotDataset({rec.repo_id!r}, root={str(rec.dataset_root())!r})\n"
-        "  ds[0]['task'], ds[0]['observation.state'], ds[0]['observation.images.front']"
+        "  ds[0]['task'], ds[0]['observation.state'], ds[0]['observation.images.front']\n"
+        f"Its card: {rec.dataset_root() / 'README.md'}"
     )
-    return {"dataset": rec.dataset_root(), "record": summary}
+    if cfg.train_steps > 0:
+        results.update(train_and_evaluate(cfg, rec, test, out))
+    return results
+
+
+def train_and_evaluate(cfg: DemoConfig, rec, test, out: Path) -> dict:
+    """Trains the captioner briefly on the demo data and evaluates it on the test split."""
+    from robodesc.data.episodes import DatasetConfig
+    from robodesc.evaluate import EvalConfig, evaluate
+    from robodesc.train import TrainConfig, train
+
+    model_dir = out / "model"
+    tcfg = TrainConfig(
+        dataset=DatasetConfig(root=str(rec.dataset_root())),
+        val_dataset=DatasetConfig(root=str(test.dataset_root())),
+        output_dir=str(model_dir),
+        steps=cfg.train_steps,
+        batch_size=16,
+        eval_every=cfg.train_steps,
+        save_every=cfg.train_steps,
+        resume=(model_dir / "checkpoints" / "last").exists(),
+    )
+    train(tcfg)
+    ecfg = EvalConfig(
+        checkpoint=str(model_dir),
+        dataset=DatasetConfig(root=str(test.dataset_root())),
+        output_dir=str(out / "eval"),
+        n_passes=50,
+    )
+    metrics = evaluate(ecfg)
+    print(f"\nTrained {cfg.train_steps} steps; test results in {out / 'eval'}:")  # noqa: T201
+    table = out / "eval" / "results.md"
+    if table.is_file():
+        print(table.read_text())  # noqa: T201
+    return {"model": model_dir, "eval": out / "eval", "metrics": metrics}
 
 
 def main(argv: list[str] | None = None) -> int:

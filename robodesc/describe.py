@@ -1,6 +1,6 @@
-"""Describe one episode in one sentence, with a per-word confidence from the stochastic forward pass.
+r"""Describe one episode in one sentence, with a per-word confidence from the stochastic forward pass.
 
-    python -m robodesc.describe --checkpoint=outputs/captioner/checkpoints/last \\
+    python -m robodesc.describe --checkpoint=outputs/captioner/checkpoints/last \
         --dataset.root=data/robodesc_test --episode=3
 
     # or from files: two images (PNG/JPEG) and a (T, 14) joint trace (.npy, .csv or .json)
@@ -113,7 +113,10 @@ class Description:
     def format(self) -> str:
         """Human-readable: the sentence, then one ``word  confidence ± std`` line per token."""
         lines = [self.sentence, ""]
-        lines += [f"  {w:<14s} {c:.3f} ± {s:.3f}" for w, c, s in zip(self.words, self.confidence, self.std, strict=True)]
+        lines += [
+            f"  {w:<14s} {c:.3f} ± {s:.3f}"
+            for w, c, s in zip(self.words, self.confidence, self.std, strict=True)
+        ]
         if self.reference is not None:
             lines += ["", f"reference: {self.reference}"]
         return "\n".join(lines) + "\n"
@@ -165,7 +168,9 @@ def make_inputs(model: RobodescModel, frames: Tensor | None, joints: Tensor, sam
     if BATCH_IMAGES in cfg.input_keys:
         images = frames.float()
         if images.shape[-2:] != (cfg.image_size, cfg.image_size):
-            images = F.interpolate(images, size=(cfg.image_size, cfg.image_size), mode="bilinear", antialias=True)
+            images = F.interpolate(
+                images, size=(cfg.image_size, cfg.image_size), mode="bilinear", antialias=True
+            )
             images = images.round().clamp(0, 255)
         batch[BATCH_IMAGES] = (images / 255.0)[None]  # (1, 2, 3, S, S)
     return batch
@@ -186,17 +191,19 @@ def describe(cfg: DescribeConfig) -> Description:
     if cfg.dataset is not None:
         index = EpisodeIndex.load(cfg.dataset)
         if cfg.episode not in index.episode_ids:
-            raise ValueError(f"Dataset {cfg.dataset.name} has no episode {cfg.episode} (it has {len(index)}).")
+            raise ValueError(
+                f"Dataset {cfg.dataset.name} has no episode {cfg.episode} (it has {len(index)})."
+            )
         i = index.episode_ids.index(cfg.episode)
         frames = index.frames(i) if index.has_video else None
         joints, reference = index.joints(i), index.tasks[i]
     else:
         if cfg.joints is None:
             raise ValueError("Describing files needs --joints=FILE (a (T, 14) trace).")
+        joints = read_joints(cfg.joints)
         frames = None
         if cfg.start_image is not None and cfg.end_image is not None:
             frames = torch.stack([read_image(cfg.start_image), read_image(cfg.end_image)])
-        joints = read_joints(cfg.joints)
     batch = {k: v.to(cfg.device) for k, v in make_inputs(model, frames, joints, sampling).items()}
     gen = model.generate_ids(batch, strategy=cfg.strategy, beam_size=cfg.beam_size)
     torch.manual_seed(cfg.seed)

@@ -1,6 +1,6 @@
-"""Evaluate a trained captioner on a dataset: tag metrics (thesis §4.2), caption metrics, figures.
+r"""Evaluate a trained captioner on a dataset: tag metrics (thesis §4.2), caption metrics, figures.
 
-    python -m robodesc.evaluate --checkpoint=outputs/captioner/checkpoints/last \\
+    python -m robodesc.evaluate --checkpoint=outputs/captioner/checkpoints/last \
         --dataset.root=data/robodesc_test --output_dir=outputs/eval
 
 Writes into ``output_dir``:
@@ -32,7 +32,15 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE
-from robodesc.data import BATCH_EPISODE, CaptionDataset, DataNeeds, DatasetConfig, EpisodeIndex, collate, to_device
+from robodesc.data import (
+    BATCH_EPISODE,
+    CaptionDataset,
+    DataNeeds,
+    DatasetConfig,
+    EpisodeIndex,
+    collate,
+    to_device,
+)
 from robodesc.data.episodes import JointSampling
 from robodesc.data.vocab import tokenize
 from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS, TAG_METRIC_NAMES, compute_tag_metrics
@@ -140,7 +148,9 @@ def resolve_checkpoint(path: str | Path) -> str:
         last = p / "checkpoints" / "last"
         if (last / CONFIG_FILE).is_file():
             return str(last.resolve())
-        raise CheckpointError(f"{path} is not a robodesc checkpoint: no {CONFIG_FILE} in it (nor checkpoints/last).")
+        raise CheckpointError(
+            f"{path} is not a robodesc checkpoint: no {CONFIG_FILE} in it (nor checkpoints/last)."
+        )
     if p.exists():
         raise CheckpointError(f"{path} is not a robodesc checkpoint: it is a file, not a checkpoint folder.")
     if str(path).count("/") == 1 and not str(path).startswith((".", "/", "~")):
@@ -168,7 +178,9 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[RobodescMode
     except (OSError, ValueError) as e:
         raise CheckpointError(f"{path} is not a robodesc checkpoint: {e}") from e
     if not isinstance(config, dict) or CHECKPOINT_FORMAT_KEY not in config:
-        raise CheckpointError(f"{path} is not a robodesc checkpoint: {CONFIG_FILE} has no {CHECKPOINT_FORMAT_KEY!r}.")
+        raise CheckpointError(
+            f"{path} is not a robodesc checkpoint: {CONFIG_FILE} has no {CHECKPOINT_FORMAT_KEY!r}."
+        )
     kind = config.get("type")
     if kind not in MODELS:
         raise CheckpointError(f"{path} holds a model of unknown type {kind!r}; known: {sorted(MODELS)}.")
@@ -196,10 +208,19 @@ def eval_dataset(
     if max_episodes is not None and len(index) > max_episodes:
         index = index.with_episodes(index.episode_ids[:max_episodes])
     sampling = JointSampling(train_config.get("joint_sampling", JointSampling.RESAMPLE))
-    ds = CaptionDataset(index, DataNeeds.of(model.config), joint_sampling=sampling, per_episode=True, progress=progress)
-    unknown = {w for i in range(len(index)) for s in index.captions(i) for w in tokenize(s)} - set(model.vocab.words)
+    ds = CaptionDataset(
+        index, DataNeeds.of(model.config), joint_sampling=sampling, per_episode=True, progress=progress
+    )
+    unknown = {w for i in range(len(index)) for s in index.captions(i) for w in tokenize(s)} - set(
+        model.vocab.words
+    )
     if unknown:
-        logger.warning("Dataset %s uses %d words the model never saw, e.g. %s", dataset.name, len(unknown), sorted(unknown)[:5])
+        logger.warning(
+            "Dataset %s uses %d words the model never saw, e.g. %s",
+            dataset.name,
+            len(unknown),
+            sorted(unknown)[:5],
+        )
     return ds
 
 
@@ -242,7 +263,8 @@ def markdown_tables(results: dict, label: str) -> str:
     tag_head = " | ".join(TAG_METRIC_NAMES[k] for k in TAG_METRIC_KEYS)
     tag_row = " | ".join(cell(results.get(k), ".2f") for k in TAG_METRIC_KEYS)
     lines = [
-        f"Tag metrics (%) on {results['dataset']} ({results['n_episodes']} episodes, {results['strategy']} decoding)",
+        f"Tag metrics (%) on {results['dataset']} "
+        f"({results['n_episodes']} episodes, {results['strategy']} decoding)",
         "",
         f"| Model | {tag_head} |",
         "|---" * (len(TAG_METRIC_KEYS) + 1) + "|",
@@ -251,8 +273,14 @@ def markdown_tables(results: dict, label: str) -> str:
     if all(k in results for k in METRIC_KEYS):
         cap_head = " | ".join(CAPTION_METRIC_NAMES[k] for k in METRIC_KEYS)
         cap_row = " | ".join(cell(results[k], ".4f") for k in METRIC_KEYS)
-        lines += ["", "Caption metrics (pycocoevalcap; CIDEr-D on its x10 scale)", "",
-                  f"| Model | {cap_head} |", "|---" * (len(METRIC_KEYS) + 1) + "|", f"| {label} | {cap_row} |"]  # fmt: skip
+        lines += [
+            "",
+            "Caption metrics (pycocoevalcap; CIDEr-D on its x10 scale)",
+            "",
+            f"| Model | {cap_head} |",
+            "|---" * (len(METRIC_KEYS) + 1) + "|",
+            f"| {label} | {cap_row} |",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -263,7 +291,9 @@ def model_label(model: RobodescModel) -> str:
     return f"{cfg.type} ({', '.join(p for p in parts if p)})"
 
 
-def draw_figures(model: RobodescModel, dataset: CaptionDataset, results: dict, cfg: EvalConfig, out: Path) -> dict:
+def draw_figures(
+    model: RobodescModel, dataset: CaptionDataset, results: dict, cfg: EvalConfig, out: Path
+) -> dict:
     """Fig. 4.2 (attention), Fig. 4.7 (per-word variance) and Fig. 4.4 (caption metrics) as PNG files."""
     from robodesc import figures
 
@@ -284,20 +314,28 @@ def draw_figures(model: RobodescModel, dataset: CaptionDataset, results: dict, c
         n = int(sfp.mask[row].sum())
         words = [model.vocab.word_of(int(t)) for t in gen.tokens[row, :n]]
         i = dataset.samples[k][0]
-        examples.append({
-            "episode": dataset.index.episode_ids[i],
-            "words": words,
-            "mean_prob": sfp.mean_prob[row, :n].tolist(),
-            "var_prob": sfp.var_prob[row, :n].tolist(),
-        })  # fmt: skip
+        examples.append(
+            {
+                "episode": dataset.index.episode_ids[i],
+                "words": words,
+                "mean_prob": sfp.mean_prob[row, :n].tolist(),
+                "var_prob": sfp.var_prob[row, :n].tolist(),
+            }
+        )
         if gen.image_attention is not None:
             name = f"attention_episode{dataset.index.episode_ids[i]}.png"
             paths[f"attention_{k}"] = str(
                 figures.attention_figure(
-                    dataset.index.frames(i), words, gen.image_attention[row, :n], model.config.region_grid, out / name
+                    dataset.index.frames(i),
+                    words,
+                    gen.image_attention[row, :n],
+                    model.config.region_grid,
+                    out / name,
                 )
             )
-    paths["word_variance"] = str(figures.word_variance_figure(examples, cfg.n_passes, out / "word_variance.png"))
+    paths["word_variance"] = str(
+        figures.word_variance_figure(examples, cfg.n_passes, out / "word_variance.png")
+    )
     results["stochastic_forward"] = examples
     return paths
 
@@ -342,9 +380,16 @@ def evaluate(cfg: EvalConfig) -> dict:
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "predictions.jsonl", "w", encoding="utf-8") as f:
-        for (i, _), pred, ok in zip(dataset.samples, predictions, per_item_correctness(predictions, tags), strict=True):
-            row = {BATCH_EPISODE: dataset.index.episode_ids[i], "prediction": pred,
-                   "references": dataset.index.captions(i), "tags": json.loads(dataset.index.tags[i]), "correct": ok}  # fmt: skip
+        for (i, _), pred, ok in zip(
+            dataset.samples, predictions, per_item_correctness(predictions, tags), strict=True
+        ):
+            row = {
+                BATCH_EPISODE: dataset.index.episode_ids[i],
+                "prediction": pred,
+                "references": dataset.index.captions(i),
+                "tags": json.loads(dataset.index.tags[i]),
+                "correct": ok,
+            }
             f.write(json.dumps(row) + "\n")
     if cfg.figures:
         results["figures"] = draw_figures(model, dataset, results, cfg, out / "figures")

@@ -16,12 +16,15 @@ import matplotlib
 matplotlib.use("Agg")  # before pyplot: never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import torch.nn.functional as F  # noqa: E402, N812
 from torch import Tensor  # noqa: E402
 
 FRAME_TITLES = ("start", "end")
 
 
-def attention_figure(frames: Tensor, words: Sequence[str], attention: Tensor, grid: int, path: str | Path) -> Path:
+def attention_figure(
+    frames: Tensor, words: Sequence[str], attention: Tensor, grid: int, path: str | Path
+) -> Path:
     """Start and end frame with the attention weights of each generated word overlaid.
 
     Args:
@@ -35,24 +38,27 @@ def attention_figure(frames: Tensor, words: Sequence[str], attention: Tensor, gr
         ``path``.
     """
     n = len(words)
-    att = attention.detach().float().cpu().numpy().reshape(n, 2, grid, grid)  # (n, 2, g, g)
-    vmax = float(att.max()) or 1.0
+    att = attention.detach().float().cpu().reshape(n * 2, 1, grid, grid)  # (2n, 1, g, g)
     images = frames.permute(0, 2, 3, 1).cpu().numpy()  # (2, H, W, 3)
     H, W = images.shape[1:3]
+    # Smooth, full-resolution maps; opacity follows the weight, so unattended regions stay visible.
+    att = F.interpolate(att, size=(H, W), mode="bilinear", align_corners=False).reshape(n, 2, H, W).numpy()
+    level = np.clip(att / (float(att.max()) or 1.0), 0.0, 1.0)  # (n, 2, H, W)
+    overlay = plt.get_cmap("inferno")(level)  # (n, 2, H, W, 4)
+    overlay[..., 3] = 0.75 * level
     fig, axes = plt.subplots(2, n, figsize=(1.6 * n, 3.6), squeeze=False)
     for j, word in enumerate(words):
         for r in range(2):
             ax = axes[r, j]
             ax.imshow(images[r])
-            ax.imshow(att[j, r], cmap="jet", alpha=0.45, vmin=0.0, vmax=vmax, extent=(0, W, H, 0),
-                      interpolation="bilinear")  # fmt: skip
+            ax.imshow(overlay[j, r])
             ax.set_xticks([])
             ax.set_yticks([])
             if r == 0:
                 ax.set_title(word, fontsize=9)
             if j == 0:
                 ax.set_ylabel(FRAME_TITLES[r], fontsize=9)
-    fig.suptitle("Image attention over the 2 x %d regions per generated word" % (grid * grid), fontsize=10)
+    fig.suptitle(f"Image attention over the 2 x {grid * grid} regions per generated word", fontsize=10)
     return _save(fig, path)
 
 

@@ -1,10 +1,13 @@
-"""Train the captioner on a robodesc LeRobotDataset.
+r"""Train the captioner on a robodesc LeRobotDataset.
 
-    python -m robodesc.train --dataset.root=data/robodesc --val_dataset.root=data/robodesc_test \\
+    python -m robodesc.train --dataset.root=data/robodesc --val_dataset.root=data/robodesc_test \
         --output_dir=outputs/captioner --steps=5000
 
-    # several processes (data-parallel, one shard of every batch each), e.g. 2 CPU processes:
-    accelerate launch --num_processes 2 --cpu -m robodesc.train --dataset.root=... --output_dir=...
+    # several processes (data-parallel, each takes its own batch_size samples of every global batch);
+    # on CPU: torchrun-style processes through --multi_gpu, with --device=cpu (accelerate's plain `--cpu`
+    # launcher starts ONE process unless it is given an mpirun hostfile):
+    accelerate launch --multi_gpu --num_processes 2 -m robodesc.train --device=cpu --dataset.root=... \
+        --output_dir=...
 
     # resume (same result as an uninterrupted run): the saved config plus --resume=true
     python -m robodesc.train --config_path=outputs/captioner/train_config.json --resume=true
@@ -30,6 +33,7 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -67,7 +71,17 @@ LAST_LINK = "last"
 TRAINING_STATE_DIR = "training_state"
 # Fields that may differ between a run and its resumption without changing the result.
 RESUME_FREE_FIELDS = frozenset(
-    ("steps", "epochs", "resume", "progress", "num_threads", "num_workers", "log_every", "save_every", "device")
+    (
+        "steps",
+        "epochs",
+        "resume",
+        "progress",
+        "num_threads",
+        "num_workers",
+        "log_every",
+        "save_every",
+        "device",
+    )
 )
 
 
@@ -184,9 +198,13 @@ class TrainConfig:
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"`lr_schedule` must be 'constant' or 'cosine'. Got {self.lr_schedule!r}.")
         if not (self.lr > 0 and 0 <= self.min_lr <= self.lr):
-            raise ValueError(f"Need lr > 0 and 0 <= min_lr <= lr. Got lr={self.lr!r}, min_lr={self.min_lr!r}.")
+            raise ValueError(
+                f"Need lr > 0 and 0 <= min_lr <= lr. Got lr={self.lr!r}, min_lr={self.min_lr!r}."
+            )
         if self.grad_clip < 0 or self.weight_decay < 0:
-            raise ValueError(f"`grad_clip` and `weight_decay` must be >= 0. Got {self.grad_clip}, {self.weight_decay}.")
+            raise ValueError(
+                f"`grad_clip` and `weight_decay` must be >= 0. Got {self.grad_clip}, {self.weight_decay}."
+            )
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"`device` must be 'auto', 'cpu' or 'cuda'. Got {self.device!r}.")
 
@@ -273,7 +291,10 @@ def split_indices(cfg: TrainConfig) -> tuple[EpisodeIndex, EpisodeIndex | None]:
     elif cfg.val_fraction > 0 and len(train_index) >= 2:
         n_val = max(1, round(cfg.val_fraction * len(train_index)))
         ids = train_index.episode_ids
-        train_index, val_index = train_index.with_episodes(ids[:-n_val]), train_index.with_episodes(ids[-n_val:])
+        train_index, val_index = (
+            train_index.with_episodes(ids[:-n_val]),
+            train_index.with_episodes(ids[-n_val:]),
+        )
         logger.info("Holding out the last %d training episodes for validation", n_val)
     else:
         val_index = None
@@ -287,7 +308,9 @@ def checkpoint_dir(output_dir: str | Path, step: int) -> Path:
     return Path(output_dir) / CHECKPOINTS_DIR / f"{step:06d}"
 
 
-def save_checkpoint(folder: Path, model: RobodescModel, optimizer, step: int, cfg: TrainConfig, accelerator) -> None:
+def save_checkpoint(
+    folder: Path, model: RobodescModel, optimizer, step: int, cfg: TrainConfig, accelerator
+) -> None:
     """Write model + config + vocabulary + train config, and the training state (optimizer, RNG, step).
 
     Every process writes its own RNG state; the main process writes the rest and moves the ``last`` link.
@@ -324,7 +347,9 @@ def load_training_state(folder: Path, model: RobodescModel, optimizer, accelerat
     state_dir = folder / TRAINING_STATE_DIR
     rng_file = state_dir / f"rng_state_{accelerator.process_index}.safetensors"
     if not rng_file.is_file():
-        raise FileNotFoundError(f"{folder} has no training state for process {accelerator.process_index} ({rng_file}).")
+        raise FileNotFoundError(
+            f"{folder} has no training state for process {accelerator.process_index} ({rng_file})."
+        )
     load_model(model, folder / "model.safetensors", strict=True)
     groups = json.loads((state_dir / "optimizer_param_groups.json").read_text())
     state: dict[int, dict] = {}
@@ -340,23 +365,26 @@ def load_training_state(folder: Path, model: RobodescModel, optimizer, accelerat
 
 
 def check_resumable(folder: Path, cfg: TrainConfig, vocab: Vocabulary) -> None:
-    """Refuse to resume a checkpoint whose model or vocabulary differs from this run; warn on other changes."""
+    """Refuse to resume a checkpoint whose model or vocabulary differs; warn on other changed settings."""
+    saved = Vocabulary.load(folder / TOKENIZER_FILE)
+    if saved != vocab:
+        new = sorted(set(vocab.words) - set(saved.words))[:10]
+        raise ValueError(
+            f"Vocabulary mismatch: {folder / TOKENIZER_FILE} ({len(saved)} tokens) differs from the "
+            f"vocabulary of dataset {cfg.dataset.name} ({len(vocab)} tokens; new words {new}). "
+            "Resume on the same dataset."
+        )
     saved_model = json.loads((folder / CONFIG_FILE).read_text())
     mine = config_to_dict(cfg)
     diff = {k: (saved_model.get(k), v) for k, v in mine["model"].items() if saved_model.get(k) != v}
     if diff:
         raise ValueError(f"Cannot resume {folder}: model config differs (saved, now): {diff}.")
-    saved = Vocabulary.load(folder / TOKENIZER_FILE)
-    if saved != vocab:
-        new = sorted(set(vocab.words) - set(saved.words))[:10]
-        raise ValueError(
-            f"Vocabulary mismatch: {folder / TOKENIZER_FILE} ({len(saved)} tokens) differs from the vocabulary of "
-            f"dataset {cfg.dataset.name} ({len(vocab)} tokens; new words {new}). Resume on the same dataset."
-        )
     old = json.loads((folder / TRAIN_CONFIG_FILE).read_text())
     changed = sorted(k for k in mine if k not in RESUME_FREE_FIELDS and old.get(k) != mine[k])
     if changed:
-        logger.warning("Resuming %s with changed settings %s: the result will differ from one run.", folder, changed)
+        logger.warning(
+            "Resuming %s with changed settings %s: the result will differ from one run.", folder, changed
+        )
 
 
 def prepare_run(cfg: TrainConfig) -> Path | None:
@@ -365,7 +393,9 @@ def prepare_run(cfg: TrainConfig) -> Path | None:
     if cfg.resume:
         last = ckpts / LAST_LINK
         if not (last / CONFIG_FILE).is_file():
-            raise FileNotFoundError(f"--resume=true but {cfg.output_dir} has no checkpoint ({last} is missing).")
+            raise FileNotFoundError(
+                f"--resume=true but {cfg.output_dir} has no checkpoint ({last} is missing)."
+            )
         return last.resolve()
     if ckpts.exists() and any(ckpts.iterdir()):
         raise FileExistsError(
@@ -381,15 +411,50 @@ def make_accelerator(cfg: TrainConfig):
 
     if cfg.device == "cuda" and not torch.cuda.is_available():
         raise ValueError("`device` is 'cuda' but no GPU is available.")
-    return Accelerator(cpu=cfg.device == "cpu")
+    accelerator = Accelerator(cpu=cfg.device == "cpu")
+    if accelerator.num_processes == 1 and "MASTER_ADDR" in os.environ and "WORLD_SIZE" not in os.environ:
+        # `accelerate launch --cpu --num_processes N` without an mpirun hostfile runs a single process.
+        logger.warning(
+            "Started by `accelerate launch` but running as ONE process. For N CPU processes use "
+            "`accelerate launch --multi_gpu --num_processes N -m robodesc.train --device=cpu ...`."
+        )
+    return accelerator
 
 
 # ---------------------------------------------------------------------------------------------- train
+def build_data(cfg: TrainConfig, progress: bool) -> tuple[CaptionDataset, CaptionDataset | None, Vocabulary]:
+    """Training samples, validation episodes and the vocabulary of the training captions."""
+    train_index, val_index = split_indices(cfg)
+    vocab = build_vocabulary(train_index, max(1, cfg.min_word_freq))
+    needs = DataNeeds.of(dataclasses.replace(cfg.model, vocab_size=len(vocab)))
+    train_set = CaptionDataset(train_index, needs, vocab, cfg.captions, cfg.joint_sampling, progress=progress)
+    val_set = None
+    if val_index is not None:
+        val_set = CaptionDataset(
+            val_index, needs, vocab, joint_sampling=cfg.joint_sampling, per_episode=True, progress=progress
+        )
+    return train_set, val_set, vocab
+
+
+def log_start(
+    cfg: TrainConfig, model: RobodescModel, train_set: CaptionDataset, total: int, world: int
+) -> None:
+    """Write ``train_config.json`` into ``output_dir`` and log what is about to run."""
+    Path(cfg.output_dir).mkdir(parents=True, exist_ok=True)
+    (Path(cfg.output_dir) / TRAIN_CONFIG_FILE).write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
+    per_epoch = EpochBatchSampler.batches_per_epoch(len(train_set), cfg.batch_size, world)
+    logger.info(
+        "Training %s (%d params) on %d samples (%d episodes): %d steps of %d x %d, %d steps per epoch",
+        *(cfg.model.type, model.num_parameters(), len(train_set), len(train_set.index)),
+        *(total, cfg.batch_size, world, per_epoch),
+    )
+
+
 def train(cfg: TrainConfig) -> TrainResult:
     """Train a captioner as ``cfg`` says; see the module docstring for the layout of ``output_dir``.
 
     Returns:
-        The last checkpoint, steps done and the validation metrics.
+        The last checkpoint, steps done and the validation metrics (of the main process).
 
     Raises:
         FileExistsError: If ``output_dir`` holds checkpoints and ``resume`` is False.
@@ -401,14 +466,8 @@ def train(cfg: TrainConfig) -> TrainResult:
     is_main, rank, world = accelerator.is_main_process, accelerator.process_index, accelerator.num_processes
     resume_from = prepare_run(cfg)
     with accelerator.main_process_first():  # the main process builds the feature caches, the others read them
-        train_index, val_index = split_indices(cfg)
-        vocab = build_vocabulary(train_index, max(1, cfg.min_word_freq))
-        cfg.model = dataclasses.replace(cfg.model, vocab_size=len(vocab))
-        needs = DataNeeds.of(cfg.model)
-        train_set = CaptionDataset(train_index, needs, vocab, cfg.captions, cfg.joint_sampling, progress=is_main)
-        val_set = val_index and CaptionDataset(
-            val_index, needs, vocab, joint_sampling=cfg.joint_sampling, per_episode=True, progress=is_main
-        )
+        train_set, val_set, vocab = build_data(cfg, progress=is_main and cfg.progress)
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, vocab_size=len(vocab)))
     torch.manual_seed(cfg.seed)
     model = make_model(cfg.model, vocab)
     optimizer = model.configure_optimizers(lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -419,8 +478,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         logger.info("Resumed %s at step %d", resume_from, step)
     else:
         torch.manual_seed(cfg.seed + 1 + rank)  # dropout masks: reproducible, different per process
-    model = model.to(accelerator.device)
-    model, optimizer = accelerator.prepare(model, optimizer)
+    model, optimizer = accelerator.prepare(model.to(accelerator.device), optimizer)
     raw_model = accelerator.unwrap_model(model)
     per_epoch = EpochBatchSampler.batches_per_epoch(len(train_set), cfg.batch_size, world)
     if per_epoch == 0:
@@ -430,47 +488,61 @@ def train(cfg: TrainConfig) -> TrainResult:
         )
     total = cfg.steps or cfg.epochs * per_epoch
     if is_main:
-        Path(cfg.output_dir).mkdir(parents=True, exist_ok=True)
-        (Path(cfg.output_dir) / TRAIN_CONFIG_FILE).write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
-        logger.info(
-            "Training %s (%d params) on %d samples (%d episodes), %d steps of %d x %d, %d steps per epoch",
-            cfg.model.type, raw_model.num_parameters(), len(train_set), len(train_index), total,
-            cfg.batch_size, world, per_epoch,
-        )  # fmt: skip
+        log_start(cfg, raw_model, train_set, total, world)
     history, val, window, last_loss = [], None, [], float("nan")
     bar = tqdm(total=total, initial=step, desc="train", unit="step", disable=not (cfg.progress and is_main))
-    t0, seen = time.perf_counter(), 0
+    t0, start_step = time.perf_counter(), step
     while step < total:
         epoch, start = divmod(step, per_epoch)
         sampler = EpochBatchSampler(len(train_set), cfg.batch_size, cfg.seed, epoch, start, rank, world)
         # A fixed generator keeps the DataLoader from drawing on the global RNG (dropout's), for resumability.
+        generator = torch.Generator().manual_seed(cfg.seed)
         loader = DataLoader(
-            train_set, batch_sampler=sampler, collate_fn=collate, num_workers=cfg.num_workers,
-            generator=torch.Generator().manual_seed(cfg.seed),
-        )  # fmt: skip
+            train_set,
+            batch_sampler=sampler,
+            collate_fn=collate,
+            num_workers=cfg.num_workers,
+            generator=generator,
+        )
         for batch in loader:
             lr = get_lr(step, cfg, total)
-            metrics = update_step(model, optimizer, to_device(batch, accelerator.device), lr, cfg.grad_clip, accelerator)
-            step, seen = step + 1, seen + len(batch[next(iter(batch))]) * world
+            batch = to_device(batch, accelerator.device)
+            metrics = update_step(model, optimizer, batch, lr, cfg.grad_clip, accelerator)
+            step += 1
             window.append(metrics["loss"])
             bar.update(1)
             if step % cfg.log_every == 0 or step == total:
                 last_loss, window = sum(window) / len(window), []
-                rate = seen / (time.perf_counter() - t0)
+                rate = (step - start_step) * cfg.batch_size * world / (time.perf_counter() - t0)
                 bar.set_postfix(loss=f"{last_loss:.3f}", lr=f"{lr:.1e}")
                 if is_main:
-                    logger.info("step %d/%d loss %.4f token_acc %.3f lr %.2e grad_norm %.2f %.1f samples/s",
-                                step, total, last_loss, metrics["token_acc"], lr, metrics["grad_norm"], rate)  # fmt: skip
+                    logger.info(
+                        "step %d/%d loss %.4f token_acc %.3f lr %.2e grad_norm %.2f %.1f samples/s",
+                        step,
+                        total,
+                        last_loss,
+                        metrics["token_acc"],
+                        lr,
+                        metrics["grad_norm"],
+                        rate,
+                    )
             if val_set is not None and cfg.eval_every and (step % cfg.eval_every == 0 or step == total):
                 if is_main:
                     val = validate(raw_model, val_set, cfg.val_batch_size)
                     history.append({"step": step, **val})
                     bar.set_postfix(loss=f"{last_loss:.3f}", val_all=f"{val['all']:.1f}")
-                    logger.info("step %d validation: All %.2f%% val_loss %.4f, e.g. %r",
-                                step, val["all"], val["val_loss"], val["example"])  # fmt: skip
+                    logger.info(
+                        "step %d validation: All %.2f%% val_loss %.4f, e.g. %r",
+                        step,
+                        val["all"],
+                        val["val_loss"],
+                        val["example"],
+                    )
                 accelerator.wait_for_everyone()
             if step % cfg.save_every == 0 or step == total:
-                save_checkpoint(checkpoint_dir(cfg.output_dir, step), raw_model, optimizer, step, cfg, accelerator)
+                save_checkpoint(
+                    checkpoint_dir(cfg.output_dir, step), raw_model, optimizer, step, cfg, accelerator
+                )
             if step >= total:
                 break
     bar.close()
@@ -481,7 +553,11 @@ def train(cfg: TrainConfig) -> TrainResult:
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.train --help``)."""
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    main_process = int(os.environ.get("RANK", "0")) == 0  # other processes of `accelerate launch` log less
+    logging.basicConfig(
+        level=logging.INFO if main_process else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
     cfg = draccus.parse(TrainConfig, args=argv)
     result = train(cfg)
     logger.info("Done: %d steps, last checkpoint %s", result.step, result.checkpoint)

@@ -161,27 +161,28 @@ def make_container(name: str, shape: CupShape, density: float = 400.0) -> Compos
 
 
 # Pour containers: the same outer shapes with a cavity at the top (see `make_pour_container`).
-POUR_SOLID_HEIGHT = 0.075  # solid lower body (from the bottom); the side grasp holds it at 6 cm
+POUR_CAVITY_DEPTH = 0.034  # below the body's top: two layers of Pour's 16 particles with ~1 cm to spare
+POUR_CAVITY_DEPTH_NARROW = 0.046  # the glass (radius < 33 mm) stacks them in three layers
 POUR_WALL = 0.006  # cavity wall thickness (the bottle's neck: `POUR_NECK_WALL`)
 POUR_NECK_WALL = 0.005
 CAVITY_FRICTION = (0.5, 0.005, 1e-4)  # inside surfaces: particles slide out instead of sticking
 
 
 def pour_cavity(shape: CupShape) -> tuple[float, float, float]:
-    """(inner radius of the opening, cavity floor above the bottom, height) of a pour container."""
-    r_open = (
-        (shape.neck_radius - POUR_NECK_WALL) if shape.neck_radius is not None else shape.radius - POUR_WALL
-    )
-    return r_open, POUR_SOLID_HEIGHT, shape.height
+    """(inner radius of the opening, cavity floor above the bottom, inner radius above the floor)."""
+    r_open = shape.radius - POUR_WALL if shape.neck_radius is None else shape.neck_radius - POUR_NECK_WALL
+    depth = POUR_CAVITY_DEPTH if shape.radius >= 0.033 else POUR_CAVITY_DEPTH_NARROW
+    return r_open, shape.height - shape.neck_height - depth, shape.radius - POUR_WALL
 
 
 def make_pour_container(name: str, shape: CupShape, density: float = 400.0) -> CompositeObject:
     """A graspable container with a cavity that holds Pour's particles (same outer shape as `make_container`).
 
-    A solid lower body (`POUR_SOLID_HEIGHT`) that a side grasp holds (the grasp never touches the walls, so
-    the thin-rim jam of `make_container`'s note does not arise: nothing is grasped at the rim), and above
-    it thick walls (a ring of boxes) around an open cavity with low-friction inside surfaces. The bottle's
-    cavity is a chamber in its body under a shoulder plate, opening through a bored neck.
+    A solid lower body (up to `POUR_CAVITY_DEPTH` below the body's top, more for the narrow glass) that a
+    side grasp holds: the grasp never touches the walls, so the thin-rim jam noted at `make_container`
+    does not arise. Above it, thick walls (a ring of boxes) around an open, shallow cavity with
+    low-friction inside surfaces. The bottle's cavity is a chamber in its body under a shoulder plate,
+    opening through a bored neck.
 
     Args:
         name: Unique object name in the model.
@@ -195,47 +196,26 @@ def make_pour_container(name: str, shape: CupShape, density: float = 400.0) -> C
     h, r = shape.height, shape.radius
     rgba = NEUTRAL
     z0 = -h / 2  # bottom
-    _cylinder(d, "body", (0, 0, z0 + POUR_SOLID_HEIGHT / 2), r, POUR_SOLID_HEIGHT / 2, rgba)
+    _, solid, _ = pour_cavity(shape)
+    _cylinder(d, "body", (0, 0, z0 + solid / 2), r, solid / 2, rgba)
     body_h = h - shape.neck_height
-    wall_h = body_h - POUR_SOLID_HEIGHT
+    wall_h = body_h - solid
     n = 20
-    _ring(
-        d,
-        "w",
-        r,
-        r - POUR_WALL,
-        z0 + POUR_SOLID_HEIGHT + wall_h / 2,
-        wall_h / 2,
-        n,
-        rgba,
-        friction=CAVITY_FRICTION,
-    )
+    _ring(d, "w", r, r - POUR_WALL, z0 + solid + wall_h / 2, wall_h / 2, n, rgba, friction=CAVITY_FRICTION)
     if shape.neck_radius is not None:
         r_bore = shape.neck_radius - POUR_NECK_WALL
         plate = 0.003
         _ring(d, "sh", r - POUR_WALL, r_bore, z0 + body_h - plate, plate, n, rgba, friction=CAVITY_FRICTION)
-        _ring(
-            d,
-            "n",
-            shape.neck_radius,
-            r_bore,
-            z0 + body_h + shape.neck_height / 2,
-            shape.neck_height / 2,
-            n,
-            rgba,
-            friction=CAVITY_FRICTION,
-        )
+        z_neck = z0 + body_h + shape.neck_height / 2
+        half_neck = shape.neck_height / 2
+        _ring(d, "n", shape.neck_radius, r_bore, z_neck, half_neck, n, rgba, friction=CAVITY_FRICTION)
     if shape.handle:
         _box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)
         _box(d, "h1", (r + 0.011, 0, 0.027), (0.012, 0.006, 0.005), rgba)
         _box(d, "h2", (r + 0.011, 0, -0.027), (0.012, 0.006, 0.005), rgba)
     half_x = r + (0.03 if shape.handle else 0.0)
     return CompositeObject(
-        name=name,
-        total_size=(half_x, r, h / 2),
-        locations_relative_to_center=True,
-        density=density,
-        **d,
+        name=name, total_size=(half_x, r, h / 2), locations_relative_to_center=True, density=density, **d
     )
 
 
@@ -245,10 +225,18 @@ def make_bowl(name: str, bowl: Bowl, density: float = 600.0) -> CompositeObject:
     d: dict = {}
     wall, floor = 0.006, 0.008
     rgba = NEUTRAL
-    _box(d, "floor", (0, 0, -h / 2 + floor / 2), (r - wall * 0.5, r - wall * 0.5, floor / 2), rgba)
     if bowl in (Bowl.BIG_CIRCULAR, Bowl.SMALL_CIRCULAR):
-        _ring(d, "w", r, r - wall, 0.0, h / 2, 24, rgba)
+        # A square floor would stick out of the ring. The table touches only an inscribed box; a round
+        # plate 2 mm above the table closes the floor; the ring starts 1 mm up (24 boxes resting on the
+        # table cost contacts and did nothing).
+        inner = r - wall
+        sq = inner / np.sqrt(2)
+        _box(d, "floor", (0, 0, -h / 2 + floor / 2), (sq, sq, floor / 2), rgba)
+        plate = (floor - 0.002) / 2
+        _cylinder(d, "plate", (0, 0, -h / 2 + 0.002 + plate), inner + wall / 2, plate, rgba)
+        _ring(d, "w", r, inner, 0.0005, h / 2 - 0.0005, 24, rgba)
     else:
+        _box(d, "floor", (0, 0, -h / 2 + floor / 2), (r - wall * 0.5, r - wall * 0.5, floor / 2), rgba)
         for i, (x, y, sx, sy) in enumerate(
             [
                 (r - wall / 2, 0, wall / 2, r),

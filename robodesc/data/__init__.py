@@ -16,7 +16,13 @@ from robodesc.data.dataset import (
     collate,
     to_device,
 )
-from robodesc.data.episodes import DatasetConfig, DatasetFormatError, EpisodeIndex, JointSampling, resample_joints
+from robodesc.data.episodes import (
+    DatasetConfig,
+    DatasetFormatError,
+    EpisodeIndex,
+    JointSampling,
+    resample_joints,
+)
 from robodesc.data.vocab import Vocabulary
 
 __all__ = [

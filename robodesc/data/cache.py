@@ -129,7 +129,9 @@ def load_frames(index: EpisodeIndex, size: int | None = None, progress: bool = T
     return frames
 
 
-def load_regions(index: EpisodeIndex, image_size: int = 160, batch_size: int = 32, progress: bool = True) -> Tensor:
+def load_regions(
+    index: EpisodeIndex, image_size: int = 160, batch_size: int = 32, progress: bool = True
+) -> Tensor:
     """Frozen EfficientNet-Lite0 region features of every selected episode (cache built on first use).
 
     Args:
@@ -149,7 +151,9 @@ def load_regions(index: EpisodeIndex, image_size: int = 160, batch_size: int = 3
         out = []
         starts = range(0, len(full), batch_size)
         for s in tqdm(starts, desc="region features", unit="batch", disable=not progress):
-            frames = torch.cat([full.frames(i) for i in range(s, min(s + batch_size, len(full)))])  # (2b, 3, H, W)
+            frames = torch.cat(
+                [full.frames(i) for i in range(s, min(s + batch_size, len(full)))]
+            )  # (2b, 3, H, W)
             regions = net.extract(frames)  # (2b, 25, 1280)
             out.append(regions.reshape(-1, 2 * net.n_regions, net.out_dim).half())  # (b, 50, 1280)
         return torch.cat(out)

@@ -28,7 +28,14 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from robodesc.constants import BATCH_CAPTION, BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TAGS, BATCH_TOKENS
+from robodesc.constants import (
+    BATCH_CAPTION,
+    BATCH_IMAGES,
+    BATCH_JOINTS,
+    BATCH_REGIONS,
+    BATCH_TAGS,
+    BATCH_TOKENS,
+)
 from robodesc.data.cache import load_frames, load_regions
 from robodesc.data.episodes import DatasetFormatError, EpisodeIndex, JointSampling, resample_joints
 from robodesc.data.vocab import Vocabulary, tokenize
@@ -116,9 +123,13 @@ class CaptionDataset(Dataset):
                 "use an image-free model (--model.modality=control)."
             )
         self.regions = (
-            load_regions(index, needs.region_image_size, progress=progress) if BATCH_REGIONS in needs.keys else None
+            load_regions(index, needs.region_image_size, progress=progress)
+            if BATCH_REGIONS in needs.keys
+            else None
         )
-        self.frames = load_frames(index, needs.image_size, progress=progress) if BATCH_IMAGES in needs.keys else None
+        self.frames = (
+            load_frames(index, needs.image_size, progress=progress) if BATCH_IMAGES in needs.keys else None
+        )
         self.samples = self._make_samples()
         if vocab is not None:
             self._check_lengths()
@@ -154,7 +165,9 @@ class CaptionDataset(Dataset):
     def __getitem__(self, k: int) -> dict:
         i, sentence = self.samples[k]
         item = {
-            BATCH_JOINTS: resample_joints(self.index.joints(i), self.needs.n_joint_steps, self.joint_sampling),
+            BATCH_JOINTS: resample_joints(
+                self.index.joints(i), self.needs.n_joint_steps, self.joint_sampling
+            ),
             BATCH_CAPTION: sentence,
             BATCH_TAGS: self.index.tags[i],
             BATCH_EPISODE: self.index.episode_ids[i],
@@ -226,12 +239,16 @@ class EpochBatchSampler:
         return n_samples // (batch_size * world_size)
 
     def __len__(self) -> int:
-        return max(0, self.batches_per_epoch(self.n_samples, self.batch_size, self.world_size) - self.start_batch)
+        return max(
+            0, self.batches_per_epoch(self.n_samples, self.batch_size, self.world_size) - self.start_batch
+        )
 
     def __iter__(self):
         g = torch.Generator().manual_seed(self.seed + self.epoch)
         order = torch.randperm(self.n_samples, generator=g).tolist()
         per_step = self.batch_size * self.world_size
-        for b in range(self.start_batch, self.batches_per_epoch(self.n_samples, self.batch_size, self.world_size)):
+        for b in range(
+            self.start_batch, self.batches_per_epoch(self.n_samples, self.batch_size, self.world_size)
+        ):
             lo = b * per_step + self.rank * self.batch_size
             yield order[lo : lo + self.batch_size]

@@ -74,13 +74,17 @@ class DatasetConfig:
 
     def __post_init__(self) -> None:
         if self.root is None and self.repo_id is None:
-            raise ValueError("A dataset needs `root` (a local folder) or `repo_id` (a Hub dataset). Got neither.")
+            raise ValueError(
+                "A dataset needs `root` (a local folder) or `repo_id` (a Hub dataset). Got neither."
+            )
         if self.video_backend not in ("pyav", "torchcodec"):
             raise ValueError(f"`video_backend` must be 'pyav' or 'torchcodec'. Got {self.video_backend!r}.")
         if self.episodes is not None and (
             not self.episodes or any(not isinstance(e, int) or e < 0 for e in self.episodes)
         ):
-            raise ValueError(f"`episodes` must be a non-empty list of episode indices. Got {self.episodes!r}.")
+            raise ValueError(
+                f"`episodes` must be a non-empty list of episode indices. Got {self.episodes!r}."
+            )
 
     @property
     def name(self) -> str:
@@ -88,7 +92,9 @@ class DatasetConfig:
         return str(self.root) if self.root is not None else str(self.repo_id)
 
 
-def resample_joints(trace: Tensor, n_steps: int, mode: JointSampling | str = JointSampling.RESAMPLE) -> Tensor:
+def resample_joints(
+    trace: Tensor, n_steps: int, mode: JointSampling | str = JointSampling.RESAMPLE
+) -> Tensor:
     """Bring a joint trace to a fixed length.
 
     Args:
@@ -101,14 +107,14 @@ def resample_joints(trace: Tensor, n_steps: int, mode: JointSampling | str = Joi
         (n_steps, D) float32.
     """
     trace = trace.float()
-    T = trace.shape[0]
-    if T == 0:
+    length = trace.shape[0]
+    if length == 0:
         raise ValueError("Cannot resample an empty joint trace.")
     if JointSampling(mode) == JointSampling.PAD:
-        if T >= n_steps:
+        if length >= n_steps:
             return trace[:n_steps].clone()
-        return torch.cat([trace, trace[-1:].expand(n_steps - T, -1)])  # (n_steps, D)
-    if T == 1:
+        return torch.cat([trace, trace[-1:].expand(n_steps - length, -1)])  # (n_steps, D)
+    if length == 1:
         return trace.expand(n_steps, -1).clone()
     out = F.interpolate(trace.T[None], size=n_steps, mode="linear", align_corners=True)  # (1, D, n_steps)
     return out[0].T.contiguous()  # (n_steps, D)
@@ -159,19 +165,27 @@ class EpisodeIndex:
         ep_col = table.column("episode_index").to_numpy()
         for e, s, n in zip(wanted, self._starts, self._lengths, strict=True):
             if s + n > len(ep_col) or ep_col[s] != e or ep_col[s + n - 1] != e:
-                raise DatasetFormatError(f"Dataset {config.name}: rows of episode {e} are not where meta says.")
+                raise DatasetFormatError(
+                    f"Dataset {config.name}: rows of episode {e} are not where meta says."
+                )
         states = _fixed_list_to_numpy(table.column(OBS_STATE))  # (N_frames, 14)
         self._states = torch.from_numpy(states)
         self._timestamps = table.column("timestamp").to_numpy()
         first_rows = self._starts.tolist()
         self.tags: list[str] = [table.column(TAGS)[r].as_py() for r in first_rows]
-        self.paraphrases: list[list[str]] = [json.loads(table.column(CAPTIONS)[r].as_py()) for r in first_rows]
+        self.paraphrases: list[list[str]] = [
+            json.loads(table.column(CAPTIONS)[r].as_py()) for r in first_rows
+        ]
         self.tasks: list[str] = [_first_task(r["tasks"]) for r in ep_rows]
         self._video_key = OBS_IMAGE if OBS_IMAGE in meta.video_keys else None
-        self._video = [
-            (self.root / meta.get_video_file_path(e, OBS_IMAGE), r[f"videos/{OBS_IMAGE}/from_timestamp"])
-            for e, r in zip(wanted, ep_rows, strict=True)
-        ] if self._video_key else None
+        self._video = (
+            [
+                (self.root / meta.get_video_file_path(e, OBS_IMAGE), r[f"videos/{OBS_IMAGE}/from_timestamp"])
+                for e, r in zip(wanted, ep_rows, strict=True)
+            ]
+            if self._video_key
+            else None
+        )
 
     @classmethod
     def load(cls, config: DatasetConfig) -> EpisodeIndex:
@@ -194,7 +208,9 @@ class EpisodeIndex:
             try:
                 features = json.loads(info.read_text(encoding="utf-8"))["features"]
             except (ValueError, KeyError, TypeError) as e:
-                raise DatasetFormatError(f"Dataset root {root}: meta/info.json has no readable features ({e}).") from e
+                raise DatasetFormatError(
+                    f"Dataset root {root}: meta/info.json has no readable features ({e})."
+                ) from e
             _check_features(features, config.name)  # before lerobot, whose errors would not name the feature
             repo_id = repo_id or f"local/{root.name}"
         try:
@@ -257,7 +273,11 @@ class EpisodeIndex:
         path, offset = self._video[i]
         out = [
             decode_video_frames(
-                path, [offset + float(self._timestamps[r])], 1e-4, self.config.video_backend, return_uint8=True
+                path,
+                [offset + float(self._timestamps[r])],
+                1e-4,
+                self.config.video_backend,
+                return_uint8=True,
             )[0]
             for r in rows
         ]
@@ -273,7 +293,9 @@ def _check_features(features: dict, name: str) -> None:
         )
     shape = tuple(features[OBS_STATE]["shape"])
     if len(shape) != 1:
-        raise DatasetFormatError(f"Dataset {name}: {OBS_STATE!r} must be a vector per frame. Got shape {shape}.")
+        raise DatasetFormatError(
+            f"Dataset {name}: {OBS_STATE!r} must be a vector per frame. Got shape {shape}."
+        )
 
 
 def _fixed_list_to_numpy(column: object) -> np.ndarray:

@@ -45,7 +45,7 @@ class ModelConfig(draccus.ChoiceRegistry, abc.ABC):
 
     @classmethod
     def default_choice_name(cls) -> str | None:
-        """The choice draccus uses when ``--model.type`` is not given, so ``--model.hidden=512`` alone works."""
+        """The model draccus picks when ``--model.type`` is not given (so ``--model.hidden=512`` works)."""
         return DEFAULT_MODEL_TYPE
 
     @property

@@ -36,7 +36,12 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> RecordedDatasets:
     for split, n in (("train", 4), ("test", 2)):
         root = base / split
         cfg = RecordConfig(
-            tasks="pick,exchange", episodes=n, root=str(root), repo_id=f"local/{split}", split=split, camera_size=64
+            tasks="pick,exchange",
+            episodes=n,
+            root=str(root),
+            repo_id=f"local/{split}",
+            split=split,
+            camera_size=64,
         )
         summary = record(cfg, progress=False)
         assert sum(summary.recorded.values()) == n, summary.report()
@@ -98,5 +103,16 @@ def tiny_config(recorded: RecordedDatasets):
 
     def make(output_dir: Path, **overrides):
         return tiny_train_config(recorded, output_dir, **overrides)
+
+    return make
+
+
+@pytest.fixture
+def tiny_model():
+    """Factory: ``tiny_model(**overrides)`` -> CaptionerConfig of the tiny test model."""
+    from robodesc.models.captioner import CaptionerConfig
+
+    def make(**overrides):
+        return CaptionerConfig(**{**TINY_MODEL, "cnn_channels": TINY_CNN, **overrides})
 
     return make

@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
+from pathlib import Path
 
 import pytest
 import torch
 
 from dataset_builder.features import CAPTIONS, OBS_IMAGE, OBS_STATE, TAGS
-from robodesc.constants import BATCH_CAPTION, BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TAGS, BATCH_TOKENS
+from robodesc.constants import (
+    BATCH_CAPTION,
+    BATCH_IMAGES,
+    BATCH_JOINTS,
+    BATCH_REGIONS,
+    BATCH_TAGS,
+    BATCH_TOKENS,
+)
 from robodesc.data import (
     BATCH_EPISODE,
     BATCH_REFERENCES,
@@ -77,9 +87,13 @@ def test_resample_joints_keeps_endpoints_and_pads_with_last_state():
 
 @pytest.mark.parametrize(
     ("modality", "backbone", "image_key"),
-    [("control", "efficientnet_lite0", None), ("image", "efficientnet_lite0", BATCH_REGIONS),
-     ("both", "efficientnet_lite0", BATCH_REGIONS), ("both", "cnn", BATCH_IMAGES)],
-)  # fmt: skip
+    [
+        ("control", "efficientnet_lite0", None),
+        ("image", "efficientnet_lite0", BATCH_REGIONS),
+        ("both", "efficientnet_lite0", BATCH_REGIONS),
+        ("both", "cnn", BATCH_IMAGES),
+    ],
+)
 def test_items_hold_what_the_model_needs(index, modality, backbone, image_key):
     vocab = build_vocabulary(index)
     cfg = CaptionerConfig(modality=modality, backbone=backbone, vocab_size=len(vocab))
@@ -98,7 +112,7 @@ def test_items_hold_what_the_model_needs(index, modality, backbone, image_key):
         assert batch[BATCH_REGIONS].shape == (6, 50, 1280) and batch[BATCH_REGIONS].dtype == torch.float32
     if image_key == BATCH_IMAGES:
         assert batch[BATCH_IMAGES].shape == (6, 2, 3, 128, 128)  # 64 px frames resized to the model's size
-        assert 0.0 <= float(batch[BATCH_IMAGES].min()) and float(batch[BATCH_IMAGES].max()) <= 1.0
+        assert float(batch[BATCH_IMAGES].min()) >= 0.0 and float(batch[BATCH_IMAGES].max()) <= 1.0
 
 
 def test_caption_choices_and_per_episode(index):
@@ -143,7 +157,9 @@ def test_cache_is_invalidated_when_the_dataset_changes(dataset_copy):
     old_path = cache_module.cache_path(index, "frames_64px")
     cache_module.load_frames(index, progress=False)
     info = root / "meta" / "info.json"
-    info.write_text(json.dumps(json.loads(info.read_text()), indent=2, sort_keys=True))  # same dataset, new bytes
+    info.write_text(
+        json.dumps(json.loads(info.read_text()), indent=2, sort_keys=True)
+    )  # same dataset, new bytes
     after = cache_module.dataset_fingerprint(root / "meta")
     assert after != before
     new_path = cache_module.cache_path(EpisodeIndex.load(DatasetConfig(root=str(root))), "frames_64px")
@@ -193,3 +209,11 @@ def test_vocabulary_covers_every_training_sentence(index):
     vocab = build_vocabulary(index)
     words = {w for i in range(len(index)) for s in index.captions(i) for w in tokenize(s)}
     assert set(vocab.words) == words
+
+
+def test_repo_id_loads_from_the_lerobot_home(recorded):
+    home = Path(os.environ["HF_LEROBOT_HOME"])
+    shutil.copytree(recorded.test, home / "local" / "hub_copy", dirs_exist_ok=True)
+    index = EpisodeIndex.load(DatasetConfig(repo_id="local/hub_copy"))  # offline: HF_HUB_OFFLINE=1
+    assert len(index) == 2 and index.root == home / "local" / "hub_copy"
+    assert index.tasks == EpisodeIndex.load(DatasetConfig(root=str(recorded.test))).tasks

@@ -1,0 +1,211 @@
+"""Twist, Open and Pour: experts succeed, tags are measured from the simulator, episodes are deterministic.
+
+Each task runs in its own world (`WorldPool`: only the task's objects and particles are compiled).
+"""
+
+import hashlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dataset_builder.language.schema import Agent, Location, Quantity, Task, validate_tags
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module")
+def pool():
+    from dataset_builder.episode import WorldPool
+
+    p = WorldPool()
+    yield p
+    p.close()
+
+
+def _run(pool, task, seed, **kw):
+    from dataset_builder.episode import run_episode
+
+    return run_episode(pool.get(task), task, seed, render=False, **kw)
+
+
+# ----------------------------------------------------------------------------------------------- twist
+def test_twist_turns_the_lid_while_the_jar_is_held(pool):
+    from dataset_builder.tasks.twist import JAR, MIN_TURN
+
+    agents = set()
+    for seed in (0, 1):
+        ep = _run(pool, Task.TWIST, seed)
+        assert ep.success, ep.reason
+        w = pool.get(Task.TWIST)
+        assert abs(w.d.qpos[w.lid_hinge_qpos]) >= MIN_TURN
+        assert w.holds(ep.spec.holder, JAR)
+        assert ep.tags == validate_tags(ep.tags)
+        assert ep.tags["object"] == "jar lid" and ep.tags["agent"] == ep.spec.agent.value
+        agents.add(ep.spec.agent)
+    assert agents == {Agent.LEFT, Agent.RIGHT}
+
+
+def test_twist_spawn_regions_are_collision_free(pool):
+    """At the corners of each spawn region both arms reach their grasps without touching anything."""
+    from dataset_builder.tasks.twist import SPAWN
+    from dataset_builder.world.ik import grip_rotation
+    from policies_free_scripts.common import Motion, other
+    from policies_free_scripts.twist import LID_GRIP_DEPTH, TWIST_ANGLE
+
+    w = pool.get(Task.TWIST)
+    for holder, ((x0, x1), (y0, y1)) in SPAWN.items():
+        twister = other(holder)
+        for x in (x0, x1):
+            for y in (y0, y1):
+                w.reset()
+                w.place("twist_jar", (x, y))
+                w.step(w.state(), n=5)
+                mo = Motion(w)
+                pos, _ = w.pose("twist_jar")
+                R = grip_rotation((1, 0, 0), (0, 1, 0))
+                mo.q[holder] = mo.solve(holder, pos + (-0.13, 0, 0.05), R, best=True)
+                q_hold = mo.solve(holder, pos, R)
+                assert not mo.ik[holder].in_collision(q_hold, ignore=w.body("twist_jar").geoms)
+                w.d.qpos[w.arms[holder].qpos] = q_hold  # the twister plans around the holding arm
+                lid = pos + (0, 0, 0.07)
+                qa = mo.solve(twister, lid + (0, 0, 0.10), mo.top_down(0.0), best=True)
+                mo.q[twister] = qa
+                qg = mo.solve(twister, lid - (0, 0, LID_GRIP_DEPTH), mo.top_down(0.0))
+                qt = qg.copy()
+                qt[5] += TWIST_ANGLE
+                jar = w.body("twist_jar").geoms
+                for q in (qa, qg, qt):
+                    assert not mo.ik[twister].in_collision(q, ignore=jar), (holder, x, y)
+
+
+# ------------------------------------------------------------------------------------------------ open
+def test_open_puts_the_lid_beside_the_pan(pool):
+    from dataset_builder.tasks.open import measured_side
+
+    sides = set()
+    for seed in (0, 2):
+        ep = _run(pool, Task.OPEN, seed)
+        assert ep.success, ep.reason
+        assert ep.tags == validate_tags(ep.tags) and ep.tags["object"] == "saucepan lid"
+        side, _, _ = measured_side(pool.get(Task.OPEN))
+        assert ep.tags["direction"] == side.value == ep.spec.side.value
+        sides.add(side)
+    assert sides == {Location.LEFT, Location.RIGHT}
+
+
+def test_open_direction_is_where_the_lid_landed_not_the_command(pool, monkeypatch):
+    """The expert aims at the other side than the spec says: the tag follows the landing."""
+    from dataset_builder.tasks.open import PLACE_DISTANCE, OpenTask
+
+    sample = OpenTask.sample
+
+    def mirrored(self, rng, choices):
+        spec = sample(self, rng, choices)
+        sign = -1.0 if spec.side is Location.LEFT else 1.0  # opposite of spec.side
+        spec.target_xy = (spec.pan_xy[0], spec.pan_xy[1] + sign * PLACE_DISTANCE)
+        return spec
+
+    monkeypatch.setattr(OpenTask, "sample", mirrored)
+    ep = _run(pool, Task.OPEN, 0)
+    assert ep.success, ep.reason
+    assert ep.tags["direction"] != ep.spec.side.value
+
+
+# ------------------------------------------------------------------------------------------------ pour
+def test_pour_quantity_thresholds():
+    from dataset_builder.tasks.pour import quantity
+
+    assert quantity({"bowl": 16, "container": 0, "spilled": 0}) is Quantity.FULLY
+    assert quantity({"bowl": 13, "container": 0, "spilled": 3}) is Quantity.FULLY
+    assert quantity({"bowl": 12, "container": 4, "spilled": 0}) is None  # between partial and full
+    assert quantity({"bowl": 6, "container": 10, "spilled": 0}) is Quantity.PARTIALLY
+    assert quantity({"bowl": 3, "container": 13, "spilled": 0}) is Quantity.PARTIALLY
+    assert quantity({"bowl": 2, "container": 14, "spilled": 0}) is None  # nothing to speak of
+    assert quantity({"bowl": 8, "container": 3, "spilled": 5}) is None  # mostly spilled
+    assert quantity({"bowl": 11, "container": 2, "spilled": 3}) is None  # emptied: not "partially"
+
+
+def test_pour_robot_bases_match_the_model(pool):
+    from dataset_builder.tasks.pour import BASE_XY
+    from policies_free_scripts.pour import base_xy
+
+    w = pool.get(Task.POUR)
+    for side, xy in BASE_XY.items():
+        np.testing.assert_allclose(base_xy(w, side), xy, atol=1e-6)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("plan", ["partial", "full"])
+def test_pour_quantity_tag_follows_the_measured_fraction(pool, monkeypatch, plan):
+    from dataset_builder.tasks.pour import (
+        PARTICLE_RADIUS,
+        PourTask,
+        in_bowl,
+        lattice_layer,
+        particle_counts,
+        quantity,
+    )
+    from dataset_builder.world.objects import GRASP_SHAPES, pour_cavity
+
+    sample = PourTask.sample
+
+    def forced(self, rng, choices):
+        spec = sample(self, rng, choices)
+        spec.plan = plan
+        return spec
+
+    monkeypatch.setattr(PourTask, "sample", forced)
+    ep = _run(pool, Task.POUR, 0)
+    assert ep.success, ep.reason
+    w = pool.get(Task.POUR)
+    counts = particle_counts(w, ep.spec)
+    assert ep.tags == validate_tags(ep.tags)
+    assert ep.tags["quantity"] == quantity(counts).value == {"partial": "partially", "full": "fully"}[plan]
+    assert ep.tags["object1"] == ep.spec.object.value and ep.tags["object2"] == ep.spec.bowl.value
+
+    # The tag is read from where the particles are, whatever the plan was: move them and it changes.
+    bowl, _ = w.pose(ep.spec.bowl_body)
+    if plan == "partial":  # tip everything into the bowl: now it is "fully"
+        for i, p in enumerate(w.particles):
+            w.place(p.name, bowl + (0.015 * (i % 4 - 1.5), 0.015 * (i // 4 - 1.5), 0.0), on_table=False)
+        want = "fully"
+    else:  # put six back into the held container: now it is "partially"
+        pos, R = w.pose(ep.spec.body)
+        _, floor, r_cavity = pour_cavity(GRASP_SHAPES[ep.spec.object])
+        layer = lattice_layer(r_cavity - PARTICLE_RADIUS - 0.0005, 2 * PARTICLE_RADIUS + 0.0008)
+        z = -GRASP_SHAPES[ep.spec.object].height / 2 + floor + PARTICLE_RADIUS + 0.001
+        inside = [p for p in w.particles if in_bowl(w, ep.spec, w.d.xpos[p.body])]
+        for p, (x, y) in zip(inside[:6], layer, strict=False):
+            w.place(p.name, pos + R @ np.array([x, y, z]), on_table=False)
+        want = "partially"
+    w.step(w.state(), n=20)
+    assert PourTask().tags(w, ep.spec)["quantity"] == want, particle_counts(w, ep.spec)
+
+
+# ----------------------------------------------------------------------------------------- determinism
+_DIGEST = """
+import hashlib, sys, numpy as np
+from dataset_builder.episode import WorldPool, run_episode
+pool = WorldPool()
+for task, seed in (("twist", 5), ("open", 5), ("pour", 5)):
+    w = pool.get(task)
+    ep = run_episode(w, task, seed, render=False)
+    h = hashlib.sha256()
+    for a in (ep.states, ep.actions, w.d.qpos, w.d.qvel):
+        h.update(np.ascontiguousarray(a).tobytes())
+    print(task, ep.success, h.hexdigest())
+"""
+
+
+@pytest.mark.slow
+def test_same_seed_gives_bitwise_identical_episodes_across_processes():
+    outs = [
+        subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True).stdout
+        for _ in range(2)
+    ]
+    lines = [[ln for ln in o.splitlines() if ln.split()[:1] and ln.split()[0] in ("twist", "open", "pour")]
+             for o in outs]
+    assert len(lines[0]) == 3 and lines[0] == lines[1]
+    assert hashlib.sha256(outs[0].encode()).hexdigest()  # digests printed
