@@ -104,7 +104,10 @@ class OpenTask(TaskBase):
         if dist < MIN_OFF_PAN:
             return False, f"the lid lies only {dist:.3f} m from the pan's axis (overlaps it)"
         if angle > MAX_SIDE_ANGLE:
-            return False, f"the lid lies {np.rad2deg(angle):.0f} deg off the pan's left/right axis (ambiguous)"
+            return (
+                False,
+                f"the lid lies {np.rad2deg(angle):.0f} deg off the pan's left/right axis (ambiguous)",
+            )
         return True, f"lid put down at the {side.value} of the saucepan, {dist:.3f} m from its axis"
 
     def tags(self, world, spec: OpenSpec) -> dict[str, str]:

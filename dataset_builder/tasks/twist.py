@@ -23,7 +23,7 @@ MAX_JAR_TILT = np.deg2rad(25.0)
 # Jar spawn region (world frame) per holder. The two UR5e are identical copies, not mirror images, so the
 # regions are not mirrored either: with the right robot holding, the left twister's forearm passes over
 # the holder's upper arm unless the jar stands at y >~ 0.02 (IK + collision map over x, y in 2 cm steps;
-# /tmp-free reproduction in tests/sim/test_tasks_twist_open_pour.py::test_twist_regions_are_collision_free).
+# the corners are checked by test_twist_spawn_regions_are_collision_free in tests/sim).
 SPAWN: dict[Agent, tuple[tuple[float, float], tuple[float, float]]] = {  # holder -> (x range, y range)
     Agent.LEFT: ((0.0, 0.10), (0.0, 0.10)),
     Agent.RIGHT: ((0.03, 0.11), (0.03, 0.11)),
@@ -97,8 +97,12 @@ class TwistTask(TaskBase):
 
     def debug(self, world, spec):
         _, R = world.pose(JAR)
-        return (round(np.rad2deg(self.lid_angle(world)), 1), world.holds(spec.holder, JAR),
-                round(np.rad2deg(_tilt(R)), 1), world.pose(JAR)[0].round(3).tolist())
+        return (
+            round(np.rad2deg(self.lid_angle(world)), 1),
+            world.holds(spec.holder, JAR),
+            round(np.rad2deg(_tilt(R)), 1),
+            world.pose(JAR)[0].round(3).tolist(),
+        )
 
     def tags(self, world, spec: TwistSpec) -> dict[str, str]:
         return self._validated({"agent": spec.agent, "object": Lid.JAR_LID})
