@@ -106,7 +106,7 @@ def run_episode(
     rng = np.random.default_rng(seed)
     np.random.seed(seed % 2**32)
     impl = TASKS[task]()
-    spec = impl.sample(rng, choices or Choices())
+    spec = impl.sample(rng, (choices or Choices()).for_task(task))
     spec.seed = seed
     world.reset()
     impl.reset_internal(world, spec, rng)

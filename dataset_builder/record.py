@@ -30,6 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dataset_builder import features as F
+from dataset_builder.conditions import condition_choices, condition_tasks
 from dataset_builder.language import generate
 from dataset_builder.language.schema import Color, GraspObject, Task
 from dataset_builder.push import PushError, check_push_target, push_dataset
@@ -69,6 +70,9 @@ class RecordConfig:
     camera_size: int = 128
     # Dataset fps, a divisor of the 20 Hz control rate
     fps: int = 10
+    # Generalization condition: standard (the cogent-action pairs held out), cogent_action, lighting,
+    # object_variation or motion_variation (thesis Table 4.3)
+    condition: str = "standard"
     # Comma-separated graspable objects allowed ("all")
     objects: str = "all"
     # Comma-separated colors allowed ("all")
@@ -126,14 +130,24 @@ class RecordConfig:
                 f"implemented: {implemented}"
                 f" (of the thesis' {known})"
             )
-        return [Task(n) for n in dict.fromkeys(names)]
+        try:
+            return condition_tasks(self.condition, [Task(n) for n in dict.fromkeys(names)])
+        except ValueError as e:
+            raise RecordError(f"--condition/--tasks: {e}") from None
 
     def choices(self) -> Choices:
-        """The allowed objects and colors."""
-        return Choices(
+        """The allowed objects and colors, under the recording condition."""
+        choices = Choices(
             objects=_parse_enum(self.objects, GraspObject, "--objects"),
             colors=_parse_enum(self.colors, Color, "--colors"),
         )
+        try:
+            choices = condition_choices(self.condition, choices)
+            for task in self.task_list():
+                choices.for_task(task)
+        except ValueError as e:
+            raise RecordError(f"--condition/--objects: {e}") from None
+        return choices
 
     def dataset_root(self) -> Path:
         """The dataset folder."""

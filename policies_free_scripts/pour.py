@@ -16,7 +16,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,43 +27,50 @@ from policies_free_scripts.common import CLOSED, Actions, Motion, PlanningError
 UP = np.array([0.0, 0.0, 1.0])
 GRASP_HEIGHT = 0.06  # grip site above the container's bottom (on the solid lower body)
 LIP_CLEARANCE = 0.02  # the opening's lowest point stays this far above the bowl's rim
-# The particles start to leave at ~90-95 deg and fly on ~2 cm: the pour pose puts the lip, at the tilt
-# where the flow starts (`AIM_TILT`), this far short of the bowl's centre.
+# The particles start to leave at ~90-95 deg (the bottle: ~125 deg, through its neck): the
+# pour pose puts the lip, at that tilt, `AIM_SHORT` short of the bowl's centre (they fly on a little).
 AIM_TILT = np.deg2rad(95.0)
+AIM_TILT_NECK = np.deg2rad(125.0)
 AIM_SHORT = 0.015
+AIM_SHORT_NECK = 0.06  # out of the bottle's neck they come faster, after sliding ~10 cm
 
 
 @dataclass(frozen=True)
 class PourPlan:
-    """A commanded pour: tilt phases (angle in rad, steps), a hold at the last one, the way back."""
+    """A pour watched as a person watches one.
 
-    phases: tuple[tuple[float, int], ...]
+    Tilt fast to `start` (nothing slides yet), then on by `rate` per step up to `max_tilt`, but hold
+    the tilt while particles are flowing (until none has left for `flow_wait` steps), until
+    `stop_fraction` of them have left the container (or `hold` steps at `max_tilt` have passed); then
+    back upright: `snap` first (an angle in a few steps), the rest in `back` steps. The expert reads how
+    many particles are out of the container's outline (simulator state) between steps; the task still
+    measures where they landed.
+    """
+
+    start: float
+    start_steps: int
+    rate: float
+    max_tilt: float
+    stop_fraction: float
     hold: int
     back: int
-
-    @property
-    def max_tilt(self) -> float:
-        """The largest commanded tilt (rad)."""
-        return max(a for a, _ in self.phases)
+    snap: tuple[float, int] = (0.0, 0)  # first (angle, steps) of the way back: out of the flow range fast
+    flow_wait: int = 0  # once particles flow, hold the tilt until none has left for this many steps
 
 
-# Fast to 60 deg (nothing moves yet), then slowly through the range where the particles start to slide, so
-# that they trickle over the lip instead of shooting off it.
-POUR_PLAN = {
-    "partial": PourPlan(phases=((np.deg2rad(60.0), 15), (np.deg2rad(95.0), 35)), hold=0, back=25),
-    "full": PourPlan(
-        phases=((np.deg2rad(60.0), 15), (np.deg2rad(100.0), 30), (np.deg2rad(140.0), 20)), hold=25, back=30
+_PARTIAL = PourPlan(np.deg2rad(60.0), 15, np.deg2rad(1.0), np.deg2rad(160.0), 0.12, 20, 12)
+_FULL = PourPlan(np.deg2rad(60.0), 15, np.deg2rad(2.0), np.deg2rad(160.0), 1.0, 40, 30)
+POUR_PLAN = {  # (plan, necked) -> PourPlan
+    ("partial", False): replace(_PARTIAL, stop_fraction=0.3, flow_wait=6, snap=(np.deg2rad(40.0), 4)),
+    ("full", False): _FULL,
+    # Through the neck the particles come in bursts after sliding ~10 cm: tilt slowly, keep the tilt at
+    # which they start to flow, and snap back out of the flow range.
+    ("partial", True): replace(
+        _PARTIAL, rate=np.deg2rad(0.6), stop_fraction=0.3, hold=40, flow_wait=6, snap=(np.deg2rad(40.0), 4)
     ),
+    ("full", True): replace(_FULL, rate=np.deg2rad(1.0), hold=60, flow_wait=6),
 }
 BOTTOM_CLEARANCE = 0.012  # the upright container's bottom stays this far above the bowl's rim
-
-
-def lip_offset(top: float, r_open: float, tilt: float) -> tuple[float, float]:
-    """(sideways, vertical) offset of the opening's lowest point from the grip site at a tilt (rad).
-
-    `top` is the container's top above the grip site, `r_open` the opening's radius.
-    """
-    return top * np.sin(tilt) + r_open * np.cos(tilt), top * np.cos(tilt) - r_open * np.sin(tilt)
 
 
 def base_xy(world, side: Agent) -> np.ndarray:
@@ -102,48 +109,92 @@ def expert(world, spec) -> Actions:
     yield from mo.to_pose(side, grasp - 0.07 * a0, R_side, 20)
     yield from mo.to_pose(side, grasp, R_side, 20)
     yield from mo.grip(side, CLOSED, 15)
-    # 2. straight up, then a straight upright carry to the pour pose beside the bowl
-    plan = POUR_PLAN[spec.plan]
+    # 2. straight up; then plan on the container as it sits in the hand (the fingers may have pushed it
+    #    off-centre along the closing direction, which is the tilt plane at the pour)
+    site, _ = world.site_pose(side)
+    yield from mo.line(side, site + (0, 0, 0.12), R_side, 30)
+    plan = POUR_PLAN[spec.plan, spec.necked]
+    site, R_site = world.site_pose(side)
+    c_pos, c_R = world.pose(spec.body)
+    p_rel, R_rel = R_site.T @ (c_pos - site), R_site.T @ c_R  # container in the site frame
     bowl, _ = world.pose(spec.bowl_body)
     rim = bowl[2] + world.body(spec.bowl_body).half_height
     a, c = pour_frame(world, side, bowl[:2])
     R_pour = grip_rotation(a, -np.cross(UP, a))  # fingers horizontal, site y down (like R_side)
-    site, _ = world.site_pose(side)
-    top = pos[2] + spec.height / 2 - site[2]  # measured: the container may sit a little off in the grasp
-    dc, _ = lip_offset(top, spec.r_open, min(AIM_TILT, plan.max_tilt))
-    dz = min(lip_offset(top, spec.r_open, a_)[1] for a_, _ in plan.phases)  # the lip's lowest point
-    below = site[2] - (pos[2] - world.body(spec.body).half_height)  # grip site above the container's bottom
-    z = max(rim + LIP_CLEARANCE - min(dz, 0.0), rim + BOTTOM_CLEARANCE + below)
-    pour = np.array([bowl[0], bowl[1], z]) - (dc - AIM_SHORT) * c
-    yield from mo.line(side, site + (0, 0, 0.12), R_side, 30)
+    up = R_pour @ R_rel @ UP
+    s = 1.0 if (R_pour @ _rot_z(0.1) @ R_rel @ UP - up) @ c > 0 else -1.0  # roll that tips the top to c
+    ring = _rim(p_rel, R_rel, spec.height, spec.r_open)
+
+    def lip(tilt: float) -> np.ndarray:  # the rim's lowest point at a tilt, from the grip site (world)
+        pts = ring @ (R_pour @ _rot_z(s * tilt)).T
+        return pts[int(np.argmin(pts[:, 2]))]
+
+    aim = lip(min(AIM_TILT_NECK if spec.necked else AIM_TILT, plan.max_tilt))
+    low = min(lip(t)[2] for t in np.linspace(0.0, plan.max_tilt, 12))
+    below = site[2] - (c_pos[2] - world.body(spec.body).half_height)  # grip site above the bottom
+    z = max(rim + LIP_CLEARANCE - low, rim + BOTTOM_CLEARANCE + below)
+    short = AIM_SHORT_NECK if spec.necked else AIM_SHORT
+    target = bowl[:2] - short * c[:2]  # where the lip should be when the particles start to flow
+    pour = np.array([target[0] - aim[0], target[1] - aim[1], z])
     yield from mo.line(side, pour, R_pour, 50)
     yield from mo.hold(5)
-    # 3. roll about the approach axis (wrist_3 only), in the direction that swings the opening to c
+    # 3. roll about the approach axis (wrist_3 only) in the direction that swings the opening to c, until
+    #    the plan's share of the particles has left the container; then back upright
     q_up = mo.q[side].copy()
-    sign = _tilt_sign(mo, side, q_up, c)
+    sign = s * _joint_sign(mo, side, q_up)
     lo, hi = world.arms[side].lo[5], world.arms[side].hi[5]
     if not lo + 0.05 < q_up[5] + sign * plan.max_tilt < hi - 0.05:
         raise PlanningError(f"{side.value}: the tilt needs wrist_3 beyond its range")
-    for angle, steps in plan.phases:
-        q_tilt = q_up.copy()
-        q_tilt[5] += sign * angle
-        yield from mo.move({side: q_tilt}, steps)
-    yield from mo.hold(plan.hold)
+    q_tilt = q_up.copy()
+    q_tilt[5] += sign * plan.start
+    yield from mo.move({side: q_tilt}, plan.start_steps)
+    tilt, waited, last, quiet = plan.start, 0, 0.0, 0
+    while (out := _out_fraction(world, spec)) < plan.stop_fraction - 1e-9 and waited < plan.hold:
+        quiet = 0 if out > last else quiet + 1
+        last = out
+        if out == 0.0 or quiet >= plan.flow_wait:  # keep the tilt while it flows, tip further when it stops
+            tilt = min(plan.max_tilt, tilt + plan.rate)
+        waited += tilt >= plan.max_tilt
+        mo.q[side] = q_up.copy()
+        mo.q[side][5] += sign * tilt
+        yield mo.action()
+    if plan.snap[1]:
+        q_snap = q_up.copy()
+        q_snap[5] += sign * max(0.0, tilt - plan.snap[0])
+        yield from mo.move({side: q_snap}, plan.snap[1])
     yield from mo.move({side: q_up}, plan.back)
     # 4. a short rise away from the bowl, hold
     yield from mo.line(side, pour + (0, 0, 0.05) - 0.04 * c, R_pour, 20)
     yield from mo.hold(10)
 
 
-def _tilt_sign(mo: Motion, side: Agent, q: np.ndarray, c: np.ndarray) -> float:
-    """+1 or -1: the wrist_3 direction that tips the (upright) container's top towards `c`."""
+def _out_fraction(world, spec) -> float:
+    """Share of the episode's particles outside the container's outline (in its own frame)."""
+    pos, R = world.pose(spec.body)
+    out = 0
+    for p in world.particles[: spec.n_particles]:
+        local = R.T @ (world.d.xpos[p.body] - pos)
+        out += bool(np.hypot(local[0], local[1]) > spec.radius or abs(local[2]) > spec.height / 2 + 0.003)
+    return out / spec.n_particles
+
+
+def _rot_z(t: float) -> np.ndarray:
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rim(p_rel: np.ndarray, R_rel: np.ndarray, height: float, r_open: float, n: int = 48) -> np.ndarray:
+    """(n, 3) points of the opening's edge in the grip-site frame, from the container's pose in the hand."""
+    phi = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    local = np.stack([r_open * np.cos(phi), r_open * np.sin(phi), np.full(n, height / 2)], axis=1)
+    return p_rel + local @ R_rel.T
+
+
+def _joint_sign(mo: Motion, side: Agent, q: np.ndarray) -> float:
+    """+1 if raising wrist_3 rolls the grip site positively about its own z axis, else -1."""
     ik = mo.ik[side]
-    _, R = ik._fk(q)
-    up_in_site = R.T @ UP
+    _, R0 = ik._fk(q)
     q_probe = q.copy()
     q_probe[5] += 0.1
-    _, R = ik._fk(q_probe)
-    s = float(np.sign((R @ up_in_site) @ c))
-    if s == 0.0:
-        raise PlanningError("degenerate tilt direction")
-    return s
+    _, R1 = ik._fk(q_probe)
+    return 1.0 if (R0.T @ R1)[1, 0] > 0 else -1.0

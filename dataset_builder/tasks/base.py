@@ -8,7 +8,7 @@ tags of what actually happened. Shared constructor arguments are documented here
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -103,10 +103,23 @@ class Choices:
     Attributes:
         objects: Graspable objects allowed.
         colors: Colors allowed.
+        exclude: (task, object) pairs never drawn (the standard splits hold out the cogent-action pairs).
+        only: If set, the (task, object) pairs that are the only ones drawn (the cogent-action set).
     """
 
     objects: tuple[GraspObject, ...] = tuple(GraspObject)
     colors: tuple[Color, ...] = tuple(Color)
+    exclude: tuple[tuple[Task, GraspObject], ...] = ()
+    only: tuple[tuple[Task, GraspObject], ...] | None = None
+
+    def for_task(self, task: Task) -> Choices:
+        """These choices narrowed to the objects `task` may draw (raises ValueError if none is left)."""
+        objects = [o for o in self.objects if (task, o) not in self.exclude]
+        if self.only is not None:
+            objects = [o for o in objects if (task, o) in self.only]
+        if not objects:
+            raise ValueError(f"no graspable object is left for task {task.value!r} under these choices")
+        return replace(self, objects=tuple(objects), exclude=(), only=None)
 
     def pick_object(self, rng: np.random.Generator) -> GraspObject:
         """A uniformly random allowed object."""

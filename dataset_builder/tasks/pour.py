@@ -22,11 +22,11 @@ PARTICLE_RADIUS = 0.006  # objects.make_particle's default
 BOWL_WALL, BOWL_FLOOR = 0.006, 0.008  # objects.make_bowl
 # Quantity from the measured fractions of the particles in the bowl (f_bowl) and still in the container:
 #   "fully":     f_bowl >= FULL_MIN (13 of 16)
-#   "partially": PARTIAL_MIN <= f_bowl <= PARTIAL_MAX (3..11 of 16) and >= PARTIAL_KEPT still in the container
-#   anything else fails (nothing poured, the ambiguous 12/16, or a half-empty container called partial);
+#   "partially": PARTIAL_MIN <= f_bowl <= PARTIAL_MAX (3..12 of 16) and >= PARTIAL_KEPT still in the container
+#   anything else fails (nothing poured, or an emptied container whose particles mostly missed the bowl);
 #   every success also needs at most MAX_SPILL of the particles outside both bowl and container.
 FULL_MIN = 0.80
-PARTIAL_MIN, PARTIAL_MAX = 0.15, 0.70
+PARTIAL_MIN, PARTIAL_MAX = 0.15, 0.75
 PARTIAL_KEPT = 0.25
 MAX_SPILL = 0.20
 
@@ -70,6 +70,18 @@ class PourSpec(EpisodeSpec):
     @property
     def height(self) -> float:
         return GRASP_SHAPES[self.object].height
+
+    @property
+    def radius(self) -> float:
+        return GRASP_SHAPES[self.object].radius
+
+    @property
+    def necked(self) -> bool:
+        return GRASP_SHAPES[self.object].neck_radius is not None
+
+    @property
+    def n_particles(self) -> int:
+        return N_PARTICLES
 
     @property
     def r_open(self) -> float:
@@ -156,13 +168,24 @@ class PourTask(TaskBase):
         bowl_xy = location_xy(loc, rng)
         xy = self._container_xy(agent, bowl, bowl_xy, obj, rng)
         yaw = float(rng.uniform(-0.6, 0.6)) if obj is GraspObject.MUG else float(rng.uniform(-np.pi, np.pi))
-        return PourSpec(seed=-1, agent=agent, object=obj, color=color, bowl=bowl, bowl_color=bowl_color,
-                        location=loc, plan=plan, bowl_xy=(float(bowl_xy[0]), float(bowl_xy[1])),
-                        xy=(float(xy[0]), float(xy[1])), yaw=yaw)
+        return PourSpec(
+            seed=-1,
+            agent=agent,
+            object=obj,
+            color=color,
+            bowl=bowl,
+            bowl_color=bowl_color,
+            location=loc,
+            plan=plan,
+            bowl_xy=(float(bowl_xy[0]), float(bowl_xy[1])),
+            xy=(float(xy[0]), float(xy[1])),
+            yaw=yaw,
+        )
 
     @staticmethod
-    def _container_xy(agent: Agent, bowl: Bowl, bowl_xy: np.ndarray, obj: GraspObject,
-                      rng: np.random.Generator) -> np.ndarray:
+    def _container_xy(
+        agent: Agent, bowl: Bowl, bowl_xy: np.ndarray, obj: GraspObject, rng: np.random.Generator
+    ) -> np.ndarray:
         """A start spot whose side-grasp corridor (radial from the agent's base) stays clear of the bowl."""
         sign = 1.0 if agent is Agent.LEFT else -1.0
         base = np.array(BASE_XY[agent])
@@ -218,10 +241,17 @@ class PourTask(TaskBase):
 
     def tags(self, world, spec: PourSpec) -> dict[str, str]:
         q = quantity(particle_counts(world, spec))
-        return self._validated({
-            "agent": spec.agent, "color1": spec.color, "object1": spec.object, "color2": spec.bowl_color,
-            "object2": spec.bowl, "direction": locate(world.pose(spec.bowl_body)[0]), "quantity": q,
-        })
+        return self._validated(
+            {
+                "agent": spec.agent,
+                "color1": spec.color,
+                "object1": spec.object,
+                "color2": spec.bowl_color,
+                "object2": spec.bowl,
+                "direction": locate(world.pose(spec.bowl_body)[0]),
+                "quantity": q,
+            }
+        )
 
     def debug(self, world, spec):
         return particle_counts(world, spec)

@@ -13,7 +13,7 @@ torsional friction, without which a two-pad grasp pivots freely.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from robosuite.models.objects import CompositeBodyObject, CompositeObject, CylinderObject
@@ -94,7 +94,7 @@ def _ring(
         )
 
 
-def _box(d: dict, name: str, pos, size, rgba, quat=(1, 0, 0, 0)) -> None:
+def _box(d: dict, name: str, pos, size, rgba, quat=(1, 0, 0, 0), friction=GRASP_FRICTION) -> None:
     add_to_dict(
         d,
         geom_types="box",
@@ -103,7 +103,7 @@ def _box(d: dict, name: str, pos, size, rgba, quat=(1, 0, 0, 0)) -> None:
         geom_sizes=tuple(size),
         geom_names=name,
         geom_rgbas=rgba,
-        geom_frictions=GRASP_FRICTION,
+        geom_frictions=friction,
         geom_condims=GRASP_CONDIM,
     )
 
@@ -163,16 +163,52 @@ def make_container(name: str, shape: CupShape, density: float = 400.0) -> Compos
 # Pour containers: the same outer shapes with a cavity at the top (see `make_pour_container`).
 POUR_CAVITY_DEPTH = 0.034  # below the body's top: two layers of Pour's 16 particles with ~1 cm to spare
 POUR_CAVITY_DEPTH_NARROW = 0.046  # the glass (radius < 33 mm) stacks them in three layers
+POUR_CAVITY_DEPTH_BOTTLE = 0.05  # the bottle's chamber: two layers under a 13 mm conical shoulder
 POUR_WALL = 0.006  # cavity wall thickness (the bottle's neck: `POUR_NECK_WALL`)
-POUR_NECK_WALL = 0.005
+# The pour bottle's neck is 3 mm wider than the solid bottle's (22 vs 19 mm) with a 3 mm wall: a 38 mm
+# bore is 3.2 particle diameters; the 28 mm bore of a 19 mm neck arched shut behind 4-7 particles.
+POUR_NECK_RADIUS = 0.022
+POUR_NECK_WALL = 0.003
+POUR_CONE_ANGLE = np.deg2rad(25.0)  # the bottle's shoulder, off the axis (see `_cone`)
 CAVITY_FRICTION = (0.5, 0.005, 1e-4)  # inside surfaces: particles slide out instead of sticking
 
 
 def pour_cavity(shape: CupShape) -> tuple[float, float, float]:
     """(inner radius of the opening, cavity floor above the bottom, inner radius above the floor)."""
-    r_open = shape.radius - POUR_WALL if shape.neck_radius is None else shape.neck_radius - POUR_NECK_WALL
+    r_open = shape.radius - POUR_WALL if shape.neck_radius is None else POUR_NECK_RADIUS - POUR_NECK_WALL
     depth = POUR_CAVITY_DEPTH if shape.radius >= 0.033 else POUR_CAVITY_DEPTH_NARROW
+    if shape.neck_radius is not None:
+        depth = POUR_CAVITY_DEPTH_BOTTLE
     return r_open, shape.height - shape.neck_height - depth, shape.radius - POUR_WALL
+
+
+def _cone(d: dict, name: str, r_low: float, r_top: float, z_top: float, n: int, rgba, t: float = 0.003):
+    """A conical shoulder (`n` tilted plates, `POUR_CONE_ANGLE` off the axis) up to r_top at z_top.
+
+    On the low side of a container tipped by theta, a shoulder at angle b off the axis slopes down by
+    theta - 90 - b degrees: a flat one (b = 90) traps the particles in its corner at any tilt short of
+    upside down; at b = 25 they slide to the neck (friction angle ~31 deg) beyond ~150 deg of tilt.
+    """
+    b = POUR_CONE_ANGLE
+    dr = r_low - r_top
+    dz = dr / np.tan(b)
+    length = np.hypot(dr, dz)
+    half_w = 1.15 * r_low * np.sin(np.pi / n)
+    tilt = np.pi / 2 - b  # plate x axis along the generatrix (outward and down), tilted from horizontal
+    rm = (r_low + r_top) / 2 + t / 2 * np.cos(b)
+    zm = z_top - dz / 2 + t / 2 * np.sin(b)
+    for i in range(n):
+        a = 2.0 * np.pi * i / n
+        cz, sz, cy, sy = np.cos(a / 2), np.sin(a / 2), np.cos(tilt / 2), np.sin(tilt / 2)
+        _box(
+            d,
+            f"{name}{i}",
+            (rm * np.cos(a), rm * np.sin(a), zm),
+            (length / 2, half_w, t / 2),
+            rgba,
+            quat=(cz * cy, -sz * sy, cz * sy, sz * cy),
+            friction=CAVITY_FRICTION,
+        )
 
 
 def make_pour_container(name: str, shape: CupShape, density: float = 400.0) -> CompositeObject:
@@ -203,12 +239,13 @@ def make_pour_container(name: str, shape: CupShape, density: float = 400.0) -> C
     n = 20
     _ring(d, "w", r, r - POUR_WALL, z0 + solid + wall_h / 2, wall_h / 2, n, rgba, friction=CAVITY_FRICTION)
     if shape.neck_radius is not None:
-        r_bore = shape.neck_radius - POUR_NECK_WALL
-        plate = 0.003
-        _ring(d, "sh", r - POUR_WALL, r_bore, z0 + body_h - plate, plate, n, rgba, friction=CAVITY_FRICTION)
+        r_bore = POUR_NECK_RADIUS - POUR_NECK_WALL
+        _cone(d, "sh", r - POUR_WALL, r_bore, z0 + body_h, n, rgba)
+        plate = 0.002  # flat shoulder on top of the cone (the look of `make_container`'s bottle)
+        _ring(d, "sp", r - POUR_WALL, POUR_NECK_RADIUS, z0 + body_h - plate, plate, n, rgba)
         z_neck = z0 + body_h + shape.neck_height / 2
         half_neck = shape.neck_height / 2
-        _ring(d, "n", shape.neck_radius, r_bore, z_neck, half_neck, n, rgba, friction=CAVITY_FRICTION)
+        _ring(d, "n", POUR_NECK_RADIUS, r_bore, z_neck, half_neck, n, rgba, friction=CAVITY_FRICTION)
     if shape.handle:
         _box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)
         _box(d, "h1", (r + 0.011, 0, 0.027), (0.012, 0.006, 0.005), rgba)
@@ -219,9 +256,14 @@ def make_pour_container(name: str, shape: CupShape, density: float = 400.0) -> C
     )
 
 
-def make_bowl(name: str, bowl: Bowl, density: float = 600.0) -> CompositeObject:
-    """Builds one of the four bowls (big/small x circular/square), open at the top."""
-    r, h = BOWL_SHAPES[bowl]
+def make_bowl(
+    name: str, bowl: Bowl, density: float = 600.0, shape: tuple[float, float] | None = None
+) -> CompositeObject:
+    """Builds one of the four bowls (big/small x circular/square), open at the top.
+
+    `shape` (half width or radius, height) overrides the bowl's `BOWL_SHAPES` entry (object variation).
+    """
+    r, h = BOWL_SHAPES[bowl] if shape is None else shape
     d: dict = {}
     wall, floor = 0.006, 0.008
     rgba = NEUTRAL
@@ -254,22 +296,57 @@ def make_bowl(name: str, bowl: Bowl, density: float = 600.0) -> CompositeObject:
 TWIST_LID_OFFSET = 0.07  # lid centre above the twist jar's body centre
 
 
-def make_twist_jar(name: str) -> CompositeBodyObject:
+@dataclass(frozen=True)
+class JarShape:
+    """Dimensions of Twist's jar (meters): body radius and half height, lid radius and half height.
+
+    `lid_offset` (lid centre above the body centre) is the body's half height plus the lid's; it is a
+    field of its own so that the standard jar keeps its literal value (0.06 + 0.01 != 0.07 in floats).
+    """
+
+    radius: float = 0.032
+    half_height: float = 0.06
+    lid_radius: float = 0.034
+    lid_half_height: float = 0.01
+    lid_offset: float = TWIST_LID_OFFSET
+    half_total: float = 0.08  # half the jar's overall height (body bottom to lid top)
+
+
+@dataclass(frozen=True)
+class PanShape:
+    """Dimensions of Open's saucepan and its loose lid (meters)."""
+
+    radius: float = 0.075
+    height: float = 0.07
+    lid_radius: float = 0.082
+
+
+def make_twist_jar(name: str, shape: JarShape = JarShape()) -> CompositeBodyObject:  # noqa: B008 (frozen)
     """The jar of Twist: a solid body (fingertips tunnel through thin walls) and a lid on a z hinge.
 
     The lid angle relative to the jar is the hinge's qpos (joint `<name>_lid_hinge` after robosuite's
     naming), so success needs no pose arithmetic.
     """
     body = CylinderObject(
-        name="body", size=(0.032, 0.06), rgba=NEUTRAL, friction=GRASP_FRICTION, density=500, joints=None
+        name="body",
+        size=(shape.radius, shape.half_height),
+        rgba=NEUTRAL,
+        friction=GRASP_FRICTION,
+        density=500,
+        joints=None,
     )
     lid = CylinderObject(
-        name="lid", size=(0.034, 0.01), rgba=NEUTRAL, friction=GRASP_FRICTION, density=400, joints=None
+        name="lid",
+        size=(shape.lid_radius, shape.lid_half_height),
+        rgba=NEUTRAL,
+        friction=GRASP_FRICTION,
+        density=400,
+        joints=None,
     )
     jar = CompositeBodyObject(
         name=name,
         objects=[body, lid],
-        object_locations=[(0, 0, 0), (0, 0, TWIST_LID_OFFSET)],
+        object_locations=[(0, 0, 0), (0, 0, shape.lid_offset)],
         body_joints={
             lid.root_body: [
                 {
@@ -281,7 +358,7 @@ def make_twist_jar(name: str) -> CompositeBodyObject:
                 }
             ]
         },
-        total_size=(0.034, 0.034, 0.08),
+        total_size=(shape.lid_radius, shape.lid_radius, shape.half_total),
     )
     # Torsional friction on the collision geoms (condim 4, like every held object): without it the jar
     # pivots freely about the holder's pad line when the twister lets go of the lid.
@@ -291,10 +368,10 @@ def make_twist_jar(name: str) -> CompositeBodyObject:
     return jar
 
 
-def make_saucepan(name: str) -> CompositeObject:
+def make_saucepan(name: str, shape: PanShape = PanShape()) -> CompositeObject:  # noqa: B008 (frozen)
     """A saucepan: a hollow ring with a floor and a long handle along -y."""
     d: dict = {}
-    r, h = 0.075, 0.07
+    r, h = shape.radius, shape.height
     rgba = NEUTRAL
     _box(d, "floor", (0, 0, -h / 2 + 0.005), (r * 0.9, r * 0.9, 0.005), rgba)
     _ring(d, "w", r, r - 0.006, 0.0, h / 2, 24, rgba)
@@ -307,7 +384,7 @@ def make_saucepan(name: str) -> CompositeObject:
 SAUCEPAN_LID_KNOB = (0.015, 0.04)  # knob radius and height above the disk (the knob's top is the lid's top)
 
 
-def make_saucepan_lid(name: str) -> CompositeObject:
+def make_saucepan_lid(name: str, radius: float = 0.082) -> CompositeObject:
     """The loose saucepan lid: a disk slightly wider than the pan plus a tall knob to grasp from the top.
 
     The knob is 4 cm tall so that a top-down grasp has the Robotiq pads (34 mm long) on the knob with the
@@ -319,15 +396,23 @@ def make_saucepan_lid(name: str) -> CompositeObject:
     knob_r, knob_h = SAUCEPAN_LID_KNOB
     disk_half = 0.004
     half = disk_half + knob_h / 2
-    _cylinder(d, "disk", (0, 0, -half + disk_half), 0.082, disk_half, rgba)
+    _cylinder(d, "disk", (0, 0, -half + disk_half), radius, disk_half, rgba)
     _cylinder(d, "knob", (0, 0, half - knob_h / 2), knob_r, knob_h / 2, rgba)
     return CompositeObject(
-        name=name, total_size=(0.082, 0.082, half), locations_relative_to_center=True, density=500, **d
+        name=name, total_size=(radius, radius, half), locations_relative_to_center=True, density=500, **d
     )
 
 
+PARTICLE_SOLREF = (0.004, 1.0)  # stiff contacts (2x the 2 ms step): at the default 0.02 s, particles falling
+# at ~1.5 m/s sank through 6-8 mm bowl floors and came to rest on the table below them
+
+
 def make_particle(name: str, radius: float = 0.006) -> CompositeObject:
-    """One pourable particle (a small sphere; see the Pour notes on why not frictionless)."""
+    """One pourable particle (a small sphere; see the Pour notes on why not frictionless).
+
+    Its collision geom has priority 1, so every contact of a particle (with a container, a bowl, the table
+    or another particle) uses the particle's stiff `PARTICLE_SOLREF`.
+    """
     d: dict = {}
     add_to_dict(
         d,
@@ -340,6 +425,33 @@ def make_particle(name: str, radius: float = 0.006) -> CompositeObject:
         geom_frictions=(0.6, 0.005, 1e-4),
         geom_condims=3,
     )
-    return CompositeObject(
+    obj = CompositeObject(
         name=name, total_size=(radius, radius, radius), locations_relative_to_center=True, density=1100, **d
     )
+    for geom in obj.get_obj().iter("geom"):
+        if geom.get("group") == "0":
+            geom.set("solref", f"{PARTICLE_SOLREF[0]} {PARTICLE_SOLREF[1]}")
+            geom.set("priority", "1")
+    return obj
+
+
+@dataclass(frozen=True)
+class SceneShapes:
+    """The dimensions of every object one compiled world holds (object variation swaps them).
+
+    Attributes:
+        name: "standard", or the name of an object-variation variant (`dataset_builder.world.variants`).
+        grasp: Outer shape of each graspable container (solid and Pour versions alike).
+        bowls: (half width or radius, height) of each bowl.
+        jar: Twist's jar.
+        pan: Open's saucepan and lid.
+    """
+
+    name: str = "standard"
+    grasp: dict[GraspObject, CupShape] = field(default_factory=lambda: dict(GRASP_SHAPES))
+    bowls: dict[Bowl, tuple[float, float]] = field(default_factory=lambda: dict(BOWL_SHAPES))
+    jar: JarShape = JarShape()
+    pan: PanShape = PanShape()
+
+
+STANDARD_SHAPES = SceneShapes()

@@ -27,6 +27,7 @@ CONTROL_HZ = 20
 TIMESTEP = 0.002
 N_SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))
 GRIPPER_CLOSED_CTRL = 0.8  # Robotiq85 finger_joint range 0..0.8 (0 = open)
+RENDER_MSAA = 0  # offscreen multisamples (see `World.render`)
 # Joint servo gains (shoulder pan .. wrist 3); torque limits stay robosuite's (150 / 28 Nm).
 SERVO_KP = np.array([2500.0, 2500.0, 1800.0, 600.0, 600.0, 400.0])
 SERVO_KV = np.array([220.0, 220.0, 160.0, 45.0, 45.0, 30.0])
@@ -315,6 +316,9 @@ class World:
     def render(self) -> np.ndarray:
         """The front camera image, (H, W, 3) uint8."""
         if self._renderer is None:
+            # No multisampling: on Mesa's CPU rasteriser 4x MSAA (MuJoCo's default) triples the cost of a
+            # 128 px frame (23 vs 7 ms measured) for edges a 128 px policy or captioner cannot use.
+            self.m.vis.quality.offsamples = RENDER_MSAA
             self._renderer = mujoco.Renderer(self.m, self.camera_size, self.camera_size)
             self._opt = mujoco.MjvOption()
             self._opt.geomgroup[0] = 0  # hide collision geoms (they render as coloured robots)

@@ -119,7 +119,8 @@ def test_pour_quantity_thresholds():
 
     assert quantity({"bowl": 16, "container": 0, "spilled": 0}) is Quantity.FULLY
     assert quantity({"bowl": 13, "container": 0, "spilled": 3}) is Quantity.FULLY
-    assert quantity({"bowl": 12, "container": 4, "spilled": 0}) is None  # between partial and full
+    assert quantity({"bowl": 12, "container": 4, "spilled": 0}) is Quantity.PARTIALLY  # a quarter kept
+    assert quantity({"bowl": 12, "container": 1, "spilled": 3}) is None  # emptied, yet not "fully"
     assert quantity({"bowl": 6, "container": 10, "spilled": 0}) is Quantity.PARTIALLY
     assert quantity({"bowl": 3, "container": 13, "spilled": 0}) is Quantity.PARTIALLY
     assert quantity({"bowl": 2, "container": 14, "spilled": 0}) is None  # nothing to speak of
@@ -180,7 +181,7 @@ def test_pour_quantity_tag_follows_the_measured_fraction(pool, monkeypatch, plan
         for p, (x, y) in zip(inside[:6], layer, strict=False):
             w.place(p.name, pos + R @ np.array([x, y, z]), on_table=False)
         want = "partially"
-    w.step(w.state(), n=20)
+    w.step(ep.actions[-1], n=20)  # the expert's last command keeps the container gripped and upright
     assert PourTask().tags(w, ep.spec)["quantity"] == want, particle_counts(w, ep.spec)
 
 
@@ -205,7 +206,9 @@ def test_same_seed_gives_bitwise_identical_episodes_across_processes():
         subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True).stdout
         for _ in range(2)
     ]
-    lines = [[ln for ln in o.splitlines() if ln.split()[:1] and ln.split()[0] in ("twist", "open", "pour")]
-             for o in outs]
+    lines = [
+        [ln for ln in o.splitlines() if ln.split()[:1] and ln.split()[0] in ("twist", "open", "pour")]
+        for o in outs
+    ]
     assert len(lines[0]) == 3 and lines[0] == lines[1]
     assert hashlib.sha256(outs[0].encode()).hexdigest()  # digests printed
