@@ -285,9 +285,10 @@ def markdown_tables(results: dict, label: str) -> str:
 
 
 def model_label(model: RobodescModel) -> str:
-    """Short description of a model for tables, e.g. ``captioner (both, H=256)``."""
+    """Short description of a model for tables, e.g. ``captioner (both, H=256)`` or ``m2t (image, d=128)``."""
     cfg = model.config
-    parts = [str(getattr(cfg, "modality", "")), f"H={getattr(cfg, 'hidden', '?')}"]
+    width = f"H={cfg.hidden}" if hasattr(cfg, "hidden") else f"d={getattr(cfg, 'd_model', '?')}"
+    parts = [str(getattr(cfg, "modality", "")), width]
     return f"{cfg.type} ({', '.join(p for p in parts if p)})"
 
 

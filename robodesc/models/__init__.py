@@ -11,10 +11,12 @@ from __future__ import annotations
 from robodesc.data.vocab import Vocabulary
 from robodesc.models.base import ModelConfig, RobodescModel
 from robodesc.models.captioner import CaptionerConfig, CaptionerModel
+from robodesc.models.m2t import M2TConfig, M2TModel
 
-# Explicit registry (STYLE §9: no mutable import-time registries). Add the M2T baseline here.
+# Explicit registry (STYLE §9: no mutable import-time registries).
 MODELS: dict[str, tuple[type[ModelConfig], type[RobodescModel]]] = {
     "captioner": (CaptionerConfig, CaptionerModel),
+    "m2t": (M2TConfig, M2TModel),
 }
 
 

@@ -1,0 +1,201 @@
+"""The study commands: Table 4.2 (five trained rows) and Table 4.3 at tiny scale, and the README section."""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+import draccus
+import pytest
+import torch
+
+from robodesc.metrics import TAG_METRIC_KEYS
+from robodesc.study import (
+    ROWS,
+    THESIS_TABLE_4_2,
+    THESIS_TABLE_4_3,
+    ComparisonConfig,
+    GeneralizationConfig,
+    comparison_markdown,
+    main,
+    results_section,
+    run_comparison,
+)
+
+torch.set_num_threads(1)
+
+
+def _tiny(recorded, out: Path, *extra: str) -> list[str]:
+    return [
+        "comparison",
+        f"--train.root={recorded.train}",
+        f"--test.root={recorded.test}",
+        f"--output_dir={out}",
+        "--scale.size=tiny",
+        "--scale.steps=2",
+        "--scale.episodes=3",
+        "--scale.batch_size=4",
+        "--warmup_steps=1",
+        "--caption_metrics=false",
+        "--figures=false",
+        "--progress=false",
+        *extra,
+    ]
+
+
+@pytest.fixture(scope="module")
+def comparison(recorded, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("study")
+    assert main(_tiny(recorded, out)) == 0
+    return out
+
+
+def _row_results(out: Path, key: str) -> dict:
+    return json.loads((out / "rows" / key / "eval" / "results.json").read_text())
+
+
+def test_thesis_constants_are_the_printed_tables():
+    assert list(THESIS_TABLE_4_2) == list(ROWS)
+    assert THESIS_TABLE_4_2["ours_both"]["all"] == 93.20 and THESIS_TABLE_4_2["m2t_image"]["all"] == 87.00
+    assert THESIS_TABLE_4_2["ours_control"]["object_color"] == 7.32
+    assert THESIS_TABLE_4_3["motion_variation"]["direction"] == 72.85
+    assert all(
+        list(v) == list(TAG_METRIC_KEYS) for v in (*THESIS_TABLE_4_2.values(), *THESIS_TABLE_4_3.values())
+    )
+
+
+def test_comparison_trains_five_rows_and_tabulates_them(comparison):
+    table = json.loads((comparison / "comparison.json").read_text())
+    assert list(table["rows"]) == list(ROWS) and table["scale"]["size"] == "tiny"
+    md = (comparison / "comparison.md").read_text()
+    lines = [
+        line for line in md.splitlines() if line.startswith("| ") and "(" in line and "Model" not in line
+    ]
+    assert len(lines) == 5
+    for n, (key, row) in enumerate(table["rows"].items(), start=1):
+        results = _row_results(comparison, key)
+        assert row["ours"] == {k: results[k] for k in TAG_METRIC_KEYS}  # the numbers come from the evaluation
+        assert row["thesis"] == THESIS_TABLE_4_2[key]
+        assert results["n_episodes"] == 2 and results["beam_size"] == 5
+        assert lines[n - 1].startswith(f"| {n} | {ROWS[key].label} |")
+        assert f"{results['all']:.2f} ({THESIS_TABLE_4_2[key]['all']:.2f}) |" in lines[n - 1]
+    assert table["rows"]["m2t_ctrl"]["model"] == "m2t (both, d=32)"
+    assert table["rows"]["ours_control"]["model"] == "captioner (control, H=32)"
+    assert table["best"] == max(table["rows"], key=lambda k: table["rows"][k]["ours"]["all"])
+    # The scale reached training: 2 steps on the first 3 of the 4 training episodes.
+    train_cfg = json.loads((comparison / "rows" / "ours_both" / "train" / "train_config.json").read_text())
+    assert train_cfg["steps"] == 2 and train_cfg["dataset"]["episodes"] == [0, 1, 2]
+    assert train_cfg["model"]["hidden"] == 32
+
+
+def test_recorded_command_reproduces_the_config(comparison, recorded):
+    table = json.loads((comparison / "comparison.json").read_text())
+    args = shlex.split(table["command"])
+    assert args[:4] == ["python", "-m", "robodesc.study", "comparison"]
+    cfg = draccus.parse(ComparisonConfig, args=args[4:])
+    assert cfg.scale.steps == 2 and cfg.scale.size == "tiny" and cfg.test.root == str(recorded.test)
+    assert cfg.train.episodes is None and cfg.scale.episodes == 3 and cfg.caption_metrics is False
+
+
+def test_finished_rows_are_reused_not_retrained(comparison, recorded):
+    results = comparison / "rows" / "ours_image" / "eval" / "results.json"
+    before = results.stat().st_mtime_ns
+    assert main(_tiny(recorded, comparison, "--rows=[ours_image,ours_both]")) == 0
+    assert results.stat().st_mtime_ns == before
+    assert list(json.loads((comparison / "comparison.json").read_text())["rows"]) == [
+        "ours_image",
+        "ours_both",
+    ]
+    # Results of another scale are never mixed into a table.
+    with pytest.raises(
+        ValueError, match="Row ours_image .* other settings \\(scale differ\\); pass --rerun=true"
+    ):
+        run_comparison(
+            draccus.parse(
+                ComparisonConfig,
+                args=_tiny(recorded, comparison, "--rows=[ours_image]", "--scale.steps=3")[1:],
+            )
+        )
+    assert main(_tiny(recorded, comparison)) == 0  # restore the full table for the other tests
+
+
+def test_generalization_evaluates_the_best_row_on_given_sets(comparison, recorded, tmp_path):
+    best = json.loads((comparison / "comparison.json").read_text())
+    args = [
+        "generalization",
+        f"--checkpoint={comparison / 'comparison.json'}",
+        f"--sets.lighting.root={recorded.test}",
+        f"--sets.motion_variation.root={recorded.test}",
+        f"--output_dir={tmp_path}",
+        "--caption_metrics=false",
+        "--progress=false",
+    ]
+    assert main(args) == 0
+    table = json.loads((tmp_path / "generalization.json").read_text())
+    assert table["checkpoint"] == best["rows"][best["best"]]["checkpoint"]
+    assert list(table["sets"]) == ["lighting", "motion_variation"]
+    md = (tmp_path / "generalization.md").read_text()
+    for key, number, label in (("lighting", 2, "Lighting"), ("motion_variation", 4, "Motion Variation")):
+        results = json.loads((tmp_path / "generalization" / key / "results.json").read_text())
+        assert table["sets"][key]["ours"] == {k: results[k] for k in TAG_METRIC_KEYS}
+        assert table["sets"][key]["thesis"] == THESIS_TABLE_4_3[key]
+        assert f"| {number} | {label} | 2 | " in md
+        assert f"{results['all']:.2f} ({THESIS_TABLE_4_3[key]['all']:.2f}) |" in md
+    assert "Cogent Action" not in md and "Object Variation" not in md
+
+    section = results_section(tmp_path)  # only generalization.json here
+    assert section.startswith("## Results") and "Table 4.3" in section and "Table 4.2" not in section
+    (tmp_path / "comparison.json").write_text((comparison / "comparison.json").read_text())
+    assert main(["readme", f"--output_dir={tmp_path}"]) == 0
+    section = (tmp_path / "results_section.md").read_text()
+    assert "Table 4.2" in section and "Table 4.3" in section
+    assert (
+        "python -m robodesc.study comparison " in section
+        and "python -m robodesc.study generalization " in section
+    )
+    assert "Scale: model size `tiny`, 2 steps of 4 samples" in section
+
+
+def test_caption_metric_table_when_present():
+    rows = {
+        key: {
+            "label": row.label,
+            "ctrl": row.ctrl,
+            "img": row.img,
+            "ours": dict.fromkeys(TAG_METRIC_KEYS, 50.0),
+            "thesis": THESIS_TABLE_4_2[key],
+            "caption": {
+                "bleu1": 0.1234,
+                "bleu2": 0.2,
+                "bleu3": 0.3,
+                "bleu4": 0.4,
+                "meteor": 0.5,
+                "rouge_l": 0.6,
+            },
+        }
+        for key, row in ROWS.items()
+    }
+    rows["ours_both"]["ours"]["all"] = 60.0
+    md = comparison_markdown(
+        {"test": "t", "n_test_episodes": 1, "rows": rows, "best": "ours_both", "command": "c"}
+    )
+    assert "| # | Model | Ctrl. | Img. | BLEU-1 | BLEU-2 | BLEU-3 | BLEU-4 | METEOR | ROUGE-L |" in md
+    assert "CIDEr-D |" not in md and md.count("| 0.1234 |") == 5
+    assert "Best row: ours_both (All 60.00)" in md
+
+
+def test_bad_arguments_are_refused(recorded, tmp_path, caplog):
+    with pytest.raises(ValueError, match="`rows`"):
+        ComparisonConfig(train=None, test=None, rows=["m2t_video"])
+    with pytest.raises(ValueError, match="`sets` needs at least one"):
+        GeneralizationConfig(checkpoint="x")
+    args = [
+        "comparison",
+        f"--train.root={recorded.train}",
+        f"--test.root={recorded.test}",
+        "--scale.size=huge",
+    ]
+    assert main(args) == 2 and "`size` must be one of" in caplog.text
+    assert main(["tables"]) == 2
+    assert main(["readme", f"--output_dir={tmp_path}"]) == 2  # no study output there
