@@ -1,10 +1,12 @@
 """Success rate of the scripted experts per task and per object over N seeded episodes.
 
     python bench/experts.py --tasks pick,exchange --episodes 200
+    python bench/experts.py --condition motion_variation --episodes 20   # a generalization condition
 
 Prints one JSON line per task (episodes, successes, rate, per-object rates, failure reasons, seconds per
 episode of physics) and, last, `min_success_rate=<x>` over tasks and objects. Seeds are the recorder's
-train slots 0..N-1 of each task (a failure is reported, never retried here).
+train slots 0..N-1 of each task (a failure is reported, never retried here). With `--condition`, the
+episodes are those the recorder makes under it (its perturbations, its (task, object) pairs).
 """
 
 from __future__ import annotations
@@ -20,8 +22,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from dataset_builder.conditions import CONDITIONS, condition_choices, condition_tasks  # noqa: E402
 from dataset_builder.episode import WorldPool, run_episode  # noqa: E402
-from dataset_builder.tasks import TASKS  # noqa: E402
+from dataset_builder.language.schema import Task  # noqa: E402
+from dataset_builder.tasks import TASKS, Choices  # noqa: E402
 
 
 def object_of(spec) -> str:
@@ -37,14 +41,20 @@ def main() -> None:
     p.add_argument("--tasks", default=",".join(t.value for t in TASKS))
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--condition", choices=CONDITIONS, default=None, help="recording condition")
     args = p.parse_args()
     worlds = WorldPool()
     rates = []
-    for task in args.tasks.split(","):
+    condition = args.condition or "standard"
+    choices = None if args.condition is None else condition_choices(condition, Choices())
+    tasks = [t.value for t in condition_tasks(condition, [Task(t) for t in args.tasks.split(",")])]
+    for task in tasks:
         ok, n, per_obj, reasons = 0, 0, defaultdict(Counter), Counter()
         t0 = time.perf_counter()
         for k in range(args.episodes):
-            ep = run_episode(worlds.get(task), task, args.seed + k, render=False)
+            seed = args.seed + k
+            world = worlds.for_episode(task, seed, condition)
+            ep = run_episode(world, task, seed, choices, render=False, condition=condition)
             n += 1
             ok += ep.success
             obj = object_of(ep.spec)
@@ -55,6 +65,7 @@ def main() -> None:
         obj_rates = {o: c["ok"] / c["n"] for o, c in sorted(per_obj.items())}
         line = {
             "task": task,
+            "condition": condition,
             "episodes": n,
             "successes": ok,
             "success_rate": ok / n,

@@ -47,6 +47,8 @@ def card_fields(root: Path) -> dict:
                     per_tag[k][v] += 1
     tasks_df = pq.read_table(root / "meta" / "tasks.parquet").to_pandas()
     example_task = str(tasks_df.index[0] if "task" not in tasks_df.columns else tasks_df["task"].iloc[0])
+    from dataset_builder.conditions import ABOUT
+
     condition = rc.get("condition", "standard") or "standard"
     return {
         "pretty_name": f"robodesc: {', '.join(prov['record_config']['tasks_resolved'])} ({rc['split']})",
@@ -61,6 +63,7 @@ def card_fields(root: Path) -> dict:
         "split": rc["split"],
         "split_offset": prov["seeding"]["split_offsets"][rc["split"]],
         "condition": condition,
+        "condition_about": ABOUT.get(condition, ""),
         "objects": rc["objects"].split(",") if rc["objects"] != "all" else ["all five"],
         "colors": rc["colors"].split(",") if rc["colors"] != "all" else ["all six"],
         "per_task": dict(sorted(per_task.items())),

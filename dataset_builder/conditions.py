@@ -3,20 +3,48 @@
 - ``standard``: the train and test splits. The cogent-action pairs (`COGENT_ACTION`) are held out.
 - ``cogent_action``: only the held-out pairs (the glass in Exchange, the jar in Pour), never seen in training.
 - ``lighting``, ``object_variation``, ``motion_variation``: the standard episodes under a changed light,
-  object geometry, or object yaw (see `apply_condition`); the held-out pairs stay held out, so each set
-  changes one factor.
+  object geometry, or object yaw and approach (see `draw_perturbation`); the held-out pairs stay held
+  out, so each set changes one factor.
+
+How a condition changes an episode (`Perturbation`, drawn by `draw_perturbation` from its own generator
+`np.random.default_rng([seed, 1])`, so the episode's own draws from `default_rng(seed)` are those of
+the standard episode of that seed):
+
+- lighting: the light and headlight get a random RGB tint and intensity (`World.set_lighting`, run-time
+  model fields, restored on `World.reset`); the physics is the standard episode's, bit for bit.
+- object_variation: one of the geometric variants of `dataset_builder.world.variants` (a world compiled
+  per variant; `WorldPool.get(task, variant)`); the experts plan on the variant's dimensions.
+- motion_variation: the object of interest turns by `yaw` (10..40 deg either way) from its standard
+  heading and the expert's approach turns with it (`TaskBase.sample` reads it): the top-down wrist angle
+  (Pick, Exchange, the Twist lid, the Open knob), the side-grasp direction (Twist holder, Pour), and the
+  lid's placement direction (Open, by half the angle: the direction tag needs it near left/right).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
+
+import numpy as np
 
 from dataset_builder.language.schema import GraspObject, Task
 from dataset_builder.tasks.base import Choices
+from dataset_builder.world.sim import Lighting
+from dataset_builder.world.variants import VARIANT_NAMES
 
 STANDARD = "standard"
 COGENT = "cogent_action"
-CONDITIONS = (STANDARD, COGENT, "lighting", "object_variation", "motion_variation")
+LIGHTING, OBJECT_VARIATION, MOTION_VARIATION = "lighting", "object_variation", "motion_variation"
+CONDITIONS = (STANDARD, COGENT, LIGHTING, OBJECT_VARIATION, MOTION_VARIATION)
+# What each condition's dataset is, in one line (the dataset card shows it).
+ABOUT: dict[str, str] = {
+    STANDARD: "the standard episodes; the cogent-action pairs (exchange + glass, pour + jar) are held out",
+    COGENT: "only the held-out cogent-action pairs (exchange + glass, pour + jar), never in training",
+    LIGHTING: "standard episodes under a random RGB tint and intensity of the lights, drawn per episode",
+    OBJECT_VARIATION: "standard episodes with geometric variants of the objects (wider, narrower, "
+    "taller, shorter containers, bowls, jar and saucepan)",
+    MOTION_VARIATION: "standard episodes with the object turned 10-40 degrees from its standard heading "
+    "and the robot's approach (wrist angle, grasp direction, lid placement) turned with it",
+}
 # (task, object) pairs that never appear in the standard splits and are the whole cogent-action set.
 COGENT_ACTION: tuple[tuple[Task, GraspObject], ...] = (
     (Task.EXCHANGE, GraspObject.GLASS),
@@ -49,3 +77,53 @@ def condition_choices(condition: str, choices: Choices) -> Choices:
     if check_condition(condition) == COGENT:
         return replace(choices, only=COGENT_ACTION)
     return replace(choices, exclude=COGENT_ACTION)
+
+
+# Lighting draws: per-channel tint, overall intensity, ambient share (thesis: "random values across the
+# three rgb channels"). The low end still shows the scene (a black frame describes nothing).
+LIGHT_TINT = (0.35, 1.0)
+LIGHT_INTENSITY = (0.5, 1.6)
+LIGHT_AMBIENT = (0.0, 0.3)
+# Motion variation: yaw offset magnitude (rad), either sign. At least 10 deg so every episode differs.
+MOTION_YAW = (np.deg2rad(10.0), np.deg2rad(40.0))
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """What a condition changes in one episode (the standard condition: nothing).
+
+    Attributes:
+        condition: The recording condition it was drawn for.
+        light: Lighting of the scene (None: the compiled default).
+        variant: Object-geometry variant the episode's world compiles ("standard" or a variant name).
+        yaw: Turn (rad) of the object of interest and of the expert's approach, from the standard.
+    """
+
+    condition: str = STANDARD
+    light: Lighting | None = None
+    variant: str = STANDARD
+    yaw: float = 0.0
+
+    def to_dict(self) -> dict:
+        """JSON-able form."""
+        light = None if self.light is None else {k: getattr(self.light, k) for k in ("color", "intensity")}
+        return {"condition": self.condition, "light": light, "variant": self.variant, "yaw": self.yaw}
+
+
+def draw_perturbation(condition: str, seed: int) -> Perturbation:
+    """The perturbation of the episode of `seed` under `condition`, from `default_rng([seed, 1])`."""
+    check_condition(condition)
+    if condition in (STANDARD, COGENT):
+        return Perturbation(condition=condition)
+    rng = np.random.default_rng([seed, 1])
+    if condition == LIGHTING:
+        light = Lighting(
+            color=tuple(float(c) for c in rng.uniform(*LIGHT_TINT, 3)),
+            intensity=float(rng.uniform(*LIGHT_INTENSITY)),
+            ambient=float(rng.uniform(*LIGHT_AMBIENT)),
+        )
+        return Perturbation(condition=condition, light=light)
+    if condition == OBJECT_VARIATION:
+        return Perturbation(condition=condition, variant=VARIANT_NAMES[int(rng.integers(len(VARIANT_NAMES)))])
+    sign = (-1.0, 1.0)[int(rng.integers(2))]
+    return Perturbation(condition=condition, yaw=sign * float(rng.uniform(*MOTION_YAW)))

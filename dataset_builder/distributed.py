@@ -15,12 +15,15 @@ dataset gets its provenance, language rows and card.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
 import math
 import shutil
+import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 from datatrove.pipeline.base import PipelineStep
@@ -28,6 +31,9 @@ from datatrove.pipeline.base import PipelineStep
 from dataset_builder import features as F
 
 logger = logging.getLogger(__name__)
+SHARD_STATS = (
+    "robodesc_shard_stats.json"  # per shard: episodes, attempts, failures, timings (summed over runs)
+)
 
 
 def shard_dir(root: Path) -> Path:
@@ -85,8 +91,82 @@ class RecordShard(PipelineStep):
             )
             shutil.move(root, aside)
             summary = record(cfg, progress=False)
+        write_shard_stats(cfg.dataset_root(), summary)
         self.stat_update("episodes", value=sum(summary.recorded.values()))
         yield from ()
+
+
+# ------------------------------------------------------------------------------ progress and summary
+def write_shard_stats(root: Path, summary) -> None:
+    """Adds one run's counts to the shard's `SHARD_STATS` file (a resumed shard adds to what was there)."""
+    path = root / "meta" / SHARD_STATS
+    old = json.loads(path.read_text()) if path.is_file() else {}
+    stats = {
+        "recorded": dict(
+            Counter(old.get("recorded", {})) + Counter({t.value: n for t, n in summary.recorded.items()})
+        ),
+        "attempts": dict(
+            Counter(old.get("attempts", {})) + Counter({t.value: n for t, n in summary.attempts.items()})
+        ),
+        "failures": old.get("failures", []) + summary.failures,
+        "skipped": old.get("skipped", []) + summary.skipped,
+        "timings": dict(Counter(old.get("timings", {})) + Counter(summary.timings)),
+    }
+    path.write_text(json.dumps(stats, indent=1))
+
+
+def _shard_roots(cfg) -> list[Path]:
+    return [
+        shard_dir(cfg.dataset_root()) / f"shard-{r:05d}"
+        for r in range(n_shards(cfg.episodes, cfg.shard_size))
+    ]
+
+
+def shards_done(cfg) -> tuple[int, int, int]:
+    """(episodes written, successes, attempts) over the shards so far (rates from finished shards only)."""
+    episodes = ok = tries = 0
+    for root in _shard_roots(cfg):
+        info, stats = root / "meta" / "info.json", root / "meta" / SHARD_STATS
+        with contextlib.suppress(OSError, ValueError, KeyError):
+            episodes += json.loads(info.read_text())["total_episodes"]
+        with contextlib.suppress(OSError, ValueError):
+            s = json.loads(stats.read_text())
+            ok, tries = ok + sum(s["recorded"].values()), tries + sum(s["attempts"].values())
+    return episodes, ok, tries
+
+
+def watch_progress(cfg, stop: threading.Event, every_s: float = 5.0) -> None:
+    """A progress bar (episodes written, success rate, ETA) over the shards, until `stop` is set."""
+    from tqdm import tqdm
+
+    start, _, _ = shards_done(cfg)
+    with tqdm(total=cfg.episodes, initial=start, desc="recording (shards)", unit="ep") as bar:
+        while True:
+            episodes, ok, tries = shards_done(cfg)
+            bar.update(max(0, episodes - bar.n))
+            if tries:
+                bar.set_postfix(success=f"{ok / tries:.3f}")
+            if stop.wait(every_s):
+                break
+
+
+def shard_summary(cfg, root: Path, wall_s: float):
+    """The RecordSummary of a sharded recording, from the shards' stats files."""
+    from dataset_builder.language.schema import Task
+    from dataset_builder.record import RecordSummary
+
+    summary = RecordSummary(root=root, wall_s=wall_s)
+    for shard in _shard_roots(cfg):
+        path = shard / "meta" / SHARD_STATS
+        if not path.is_file():
+            continue
+        s = json.loads(path.read_text())
+        summary.recorded.update({Task(t): n for t, n in s["recorded"].items()})
+        summary.attempts.update({Task(t): n for t, n in s["attempts"].items()})
+        summary.failures += s["failures"]
+        summary.skipped += s["skipped"]
+        summary.timings.update(s["timings"])
+    return summary
 
 
 def make_executor(cfg, local: bool = True):
@@ -156,7 +236,7 @@ def merge_shards(cfg) -> Path:
     return root
 
 
-def record_sharded(cfg, local: bool = True) -> Path | None:
+def record_sharded(cfg, local: bool = True, progress: bool = True) -> Path | None:
     """Runs (or resumes) a sharded recording; merges when all shards are done (local runs)."""
     root = cfg.dataset_root()
     if (root / "meta" / F.PROVENANCE_FILE).is_file():
@@ -165,5 +245,14 @@ def record_sharded(cfg, local: bool = True) -> Path | None:
             logger.info("%s is complete: nothing to do", root)
             return root
     executor = make_executor(cfg, local=local)
-    executor.run()
+    stop = threading.Event()
+    watcher = threading.Thread(target=watch_progress, args=(cfg, stop), daemon=True)
+    if local and progress:
+        watcher.start()
+    try:
+        executor.run()
+    finally:
+        stop.set()
+        if watcher.is_alive():
+            watcher.join()
     return merge_shards(cfg) if local else None

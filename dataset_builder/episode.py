@@ -1,7 +1,9 @@
 """Running one seeded episode: reset, place, drive the expert, record, check success.
 
 The episode's only source of randomness is `np.random.default_rng(seed)` (and the global `np.random`,
-seeded too, for anything robosuite might draw), so the same seed gives a bitwise identical episode.
+seeded too, for anything robosuite might draw), so the same seed gives a bitwise identical episode. A
+generalization condition (`dataset_builder.conditions`) draws its perturbation from its own generator,
+`default_rng([seed, 1])`: the standard episode's draws are left exactly as they are.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dataset_builder.conditions import STANDARD, Perturbation, draw_perturbation
 from dataset_builder.language.schema import Task
 from dataset_builder.tasks import TASKS, Choices, EpisodeSpec
 from policies_free_scripts.common import PlanningError
@@ -19,7 +22,7 @@ SETTLE_STEPS = 5  # objects settle on the table before the expert looks at them
 
 
 class WorldPool:
-    """One compiled world per distinct task scene, built on first use and kept for the process.
+    """One compiled world per distinct task scene (and object variant), built on first use and kept.
 
     Args:
         camera_size: Front-camera image side.
@@ -29,17 +32,23 @@ class WorldPool:
         self.camera_size = camera_size
         self._worlds: dict[tuple, object] = {}
 
-    def get(self, task: Task | str):
-        """The world for `task` (its objects and particles only)."""
+    def get(self, task: Task | str, variant: str = STANDARD):
+        """The world for `task` (its objects and particles only), with the objects of `variant`."""
         from dataset_builder.world.sim import World
+        from dataset_builder.world.variants import shapes_of
 
         impl = TASKS[Task(task)]
-        key = (tuple(sorted(impl.objects)), impl.n_particles)
+        key = (tuple(sorted(impl.objects)), impl.n_particles, variant)
         if key not in self._worlds:
+            shapes = None if variant == STANDARD else shapes_of(variant)
             self._worlds[key] = World(
-                camera_size=self.camera_size, include=key[0] or None, n_particles=key[1]
+                camera_size=self.camera_size, include=key[0] or None, n_particles=key[1], shapes=shapes
             )
         return self._worlds[key]
+
+    def for_episode(self, task: Task | str, seed: int, condition: str = STANDARD):
+        """The world that the episode of `seed` under `condition` runs in (object variation: its variant)."""
+        return self.get(task, draw_perturbation(condition, seed).variant)
 
     def close(self) -> None:
         """Frees every world's renderer."""
@@ -62,6 +71,7 @@ class Episode:
         reason: Why (or why not).
         tags: Table 4.1 tags of what happened (only for successes).
         timings: Seconds spent in simulation and rendering.
+        perturbation: What the recording condition changed (nothing for the standard condition).
     """
 
     task: Task
@@ -73,6 +83,7 @@ class Episode:
     reason: str
     tags: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    perturbation: Perturbation = field(default_factory=Perturbation)
 
     @property
     def seed(self) -> int:
@@ -87,6 +98,7 @@ def run_episode(
     choices: Choices | None = None,
     record_every: int = 1,
     render: bool = True,
+    condition: str = STANDARD,
 ) -> Episode:
     """Runs one seeded episode of `task` in `world` and records every `record_every`-th control step.
 
@@ -97,18 +109,34 @@ def run_episode(
         choices: Allowed objects and colors.
         record_every: Keep every k-th 20 Hz step (dataset fps = 20 / k).
         render: Render the front camera at each recorded step.
+        condition: Recording condition (`dataset_builder.conditions.CONDITIONS`); its perturbation is
+            drawn from `default_rng([seed, 1])`. Object variation needs the variant's world: get it with
+            `WorldPool.for_episode(task, seed, condition)`.
 
     Returns:
         The recorded `Episode` (failed ones included, flagged).
+
+    Raises:
+        ValueError: `world` holds other objects than the condition's variant for this seed.
     """
     task = Task(task)
     t_sim = t_render = 0.0
+    perturbation = draw_perturbation(condition, seed)
+    if world.shapes.name != perturbation.variant:
+        raise ValueError(
+            f"seed {seed} under {condition!r} runs with the {perturbation.variant!r} objects, but this world "
+            f"has the {world.shapes.name!r} ones; use WorldPool.for_episode(task, seed, condition)"
+        )
     rng = np.random.default_rng(seed)
     np.random.seed(seed % 2**32)
     impl = TASKS[task]()
+    impl.shapes = world.shapes
+    impl.yaw_offset = perturbation.yaw
     spec = impl.sample(rng, (choices or Choices()).for_task(task))
     spec.seed = seed
-    world.reset()
+    world.reset()  # restores the default lighting too
+    if perturbation.light is not None:
+        world.set_lighting(perturbation.light)
     impl.reset_internal(world, spec, rng)
     t0 = time.perf_counter()
     world.step(world.state(), n=SETTLE_STEPS)
@@ -141,4 +169,5 @@ def run_episode(
         reason=reason,
         tags=tags,
         timings={"sim_s": t_sim, "render_s": t_render},
+        perturbation=perturbation,
     )

@@ -1,6 +1,11 @@
 """Record scripted bimanual episodes into a LeRobotDataset.
 
     python -m dataset_builder.record --tasks pick,exchange --episodes 20 --root data/robodesc --seed 0
+    python -m dataset_builder.record --condition=lighting --split=test --episodes 100 --root data/lighting
+
+A generalization condition (`--condition`, `dataset_builder.conditions`) is its own dataset; its
+perturbation of each episode is drawn from `default_rng([seed, 1])`, so provenance (the condition and
+the seed) regenerates it.
 
 Data flow:
 
@@ -30,7 +35,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dataset_builder import features as F
-from dataset_builder.conditions import condition_choices, condition_tasks
+from dataset_builder.conditions import CONDITIONS, check_condition, condition_choices, condition_tasks
 from dataset_builder.language import generate
 from dataset_builder.language.schema import Color, GraspObject, Task
 from dataset_builder.push import PushError, check_push_target, push_dataset
@@ -113,6 +118,12 @@ class RecordConfig:
             )
         if self.seed < 0 or self.seed + self.first_slot + self.episodes > ATTEMPT_STRIDE:
             raise RecordError(f"--seed must be in [0, {ATTEMPT_STRIDE - self.episodes}]; got {self.seed}")
+        try:
+            check_condition(self.condition)
+        except ValueError:
+            raise RecordError(
+                f"--condition must be one of {list(CONDITIONS)}; got {self.condition!r}"
+            ) from None
         self.task_list()
         self.choices()
 
@@ -298,15 +309,18 @@ def _comparable(cfg: RecordConfig) -> dict:
 
 def _comparable_dict(d: dict) -> dict:
     keys = ("tasks", "seed", "split", "camera_size", "fps", "objects", "colors", "repo_id", "first_slot")
-    return {k: d.get(k) for k in keys}
+    # datasets recorded before conditions existed are standard ones
+    return {k: d.get(k) for k in keys} | {"condition": d.get("condition") or "standard"}
 
 
 def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slot: int) -> None:
     """meta/robodesc.json: enough to regenerate any episode from its seed (robomimic-style env meta)."""
     import importlib.metadata as md
 
+    from dataset_builder import conditions as C
     from dataset_builder.tasks.base import JITTER, LOCATION_XY
     from dataset_builder.world import sim
+    from dataset_builder.world.variants import PROPORTIONS
 
     def version(pkg: str) -> str:
         try:
@@ -329,6 +343,14 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
             "record_every": CONTROL_HZ // cfg.fps,
             "locations_xy": {k.value: v for k, v in LOCATION_XY.items()},
             "location_jitter": JITTER,
+        },
+        "condition": {
+            "name": cfg.condition,
+            "held_out_pairs": [[t.value, o.value] for t, o in C.COGENT_ACTION],
+            "perturbation_rng": "numpy.random.default_rng([episode_seed, 1])",
+            "lighting": {"tint": C.LIGHT_TINT, "intensity": C.LIGHT_INTENSITY, "ambient": C.LIGHT_AMBIENT},
+            "object_variants": {k: vars(v) for k, v in PROPORTIONS.items()},
+            "motion_yaw_deg": [float(np.rad2deg(a)) for a in C.MOTION_YAW],
         },
         "episodes_done": episodes_done,
         "next_slot": next_slot,
@@ -368,10 +390,13 @@ def write_episode(ds, ep, captions) -> None:
 # ----------------------------------------------------------------------------------------- main loop
 def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
     """Records `cfg.episodes` episodes (continuing a partial dataset at the same root)."""
+    import datasets
+
     from cards.dataset_card import write_dataset_card
     from dataset_builder.episode import WorldPool, run_episode
     from dataset_builder.language_rows import write_task_aug_rows
 
+    datasets.disable_progress_bars()  # lerobot's per-episode `Map` bars would bury ours
     tasks, choices = cfg.task_list(), cfg.choices()
     ds, next_slot = open_dataset(cfg)
     end = cfg.slots().stop
@@ -395,7 +420,8 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
             task = tasks[slot % len(tasks)]  # the global slot decides: shards record the same episodes
             for attempt in range(cfg.max_attempts):
                 seed = cfg.slot_seed(slot, attempt)
-                ep = run_episode(worlds.get(task), task, seed, choices, record_every=every)
+                world = worlds.for_episode(task, seed, cfg.condition)
+                ep = run_episode(world, task, seed, choices, record_every=every, condition=cfg.condition)
                 summary.attempts[task] += 1
                 if ep.success:
                     break
@@ -435,15 +461,16 @@ def main(argv: list[str] | None = None) -> int:
         if cli.push_to_hub is not None:
             check_push_target(cli.push_to_hub)  # before hours of recording, not after
         if cfg.workers > 1 or cfg.slurm_partition:
-            from dataset_builder.distributed import record_sharded
+            from dataset_builder.distributed import record_sharded, shard_summary
 
+            t0 = time.perf_counter()
             root = record_sharded(cfg, local=cfg.slurm_partition is None)
             if root is None:
                 print("shards launched on SLURM; rerun this command when they are done to merge")  # noqa: T201
                 if cli.push_to_hub is not None:
                     print("--push_to_hub: nothing uploaded yet; the rerun that merges uploads")  # noqa: T201
                 return 0
-            summary = RecordSummary(root=root)
+            summary = shard_summary(cfg, root, wall_s=time.perf_counter() - t0)
         else:
             summary = record(cfg)
     except PushError as e:

@@ -29,7 +29,7 @@ def expert(world, spec) -> Actions:
     """Scripted Exchange for a `dataset_builder.tasks.exchange.ExchangeSpec`."""
     mo = Motion(world)
     giver, receiver = spec.giver, spec.receiver
-    height, depth = grasp_height(spec.object.value)
+    height, depth = grasp_height(spec.object.value, world.shapes)
     depth = GIVER_DEPTH
     pos0, R_obj = world.pose(spec.body)
     R_give = mo.top_down(float(np.arctan2(R_obj[1, 0], R_obj[0, 0])))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dataset_builder.world.objects import GRASP_SHAPES
+from dataset_builder.world.objects import STANDARD_SHAPES, SceneShapes
 from policies_free_scripts.common import CLOSED, Actions, Motion
 
 # How far below an object's top the grip site goes (bottle: below the neck, on the body).
@@ -13,11 +13,14 @@ DEFAULT_DEPTH = 0.025
 LIFT = 0.20
 
 
-def grasp_height(kind: str) -> tuple[float, float]:
-    """(object height, grip-site depth below its top) for a graspable kind (e.g. "soda can")."""
+def grasp_height(kind: str, shapes: SceneShapes = STANDARD_SHAPES) -> tuple[float, float]:
+    """(object height, grip-site depth below its top) for a graspable kind (e.g. "soda can").
+
+    `shapes` are the world's object dimensions (`World.shapes`; object variation changes them).
+    """
     from dataset_builder.language.schema import GraspObject
 
-    return GRASP_SHAPES[GraspObject(kind)].height, GRASP_DEPTH.get(kind, DEFAULT_DEPTH)
+    return shapes.grasp[GraspObject(kind)].height, GRASP_DEPTH.get(kind, DEFAULT_DEPTH)
 
 
 def grasp_and_lift(
@@ -29,7 +32,7 @@ def grasp_and_lift(
     """
     pos, R_obj = mo.w.pose(name)
     yaw = float(np.arctan2(R_obj[1, 0], R_obj[0, 0]))
-    height, default_depth = grasp_height(kind)
+    height, default_depth = grasp_height(kind, mo.w.shapes)
     depth = default_depth if depth is None else depth
     top = pos[2] + height / 2
     R = mo.top_down(yaw)

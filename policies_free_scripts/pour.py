@@ -22,6 +22,7 @@ import numpy as np
 
 from dataset_builder.language.schema import Agent
 from dataset_builder.world.ik import grip_rotation
+from dataset_builder.world.objects import pour_cavity
 from policies_free_scripts.common import CLOSED, Actions, Motion, PlanningError
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -101,6 +102,8 @@ def expert(world, spec) -> Actions:
     # the joint limit at 90 deg).
     a0 = np.array([*(pos[:2] - base_xy(world, side)), 0.0])
     a0 /= np.linalg.norm(a0)
+    if spec.approach_yaw:  # motion variation: the approach turned about z (the task kept its corridor clear)
+        a0 = _rot_z(spec.approach_yaw) @ a0
     R_side = grip_rotation(a0, -np.cross(UP, a0))
     grasp = np.array([pos[0], pos[1], bottom + GRASP_HEIGHT])
     # 1. side grasp of the solid lower body: pre-grasp 13 cm back and 5 cm up, 7 cm back, grasp
@@ -123,7 +126,8 @@ def expert(world, spec) -> Actions:
     R_pour = grip_rotation(a, -np.cross(UP, a))  # fingers horizontal, site y down (like R_side)
     up = R_pour @ R_rel @ UP
     s = 1.0 if (R_pour @ _rot_z(0.1) @ R_rel @ UP - up) @ c > 0 else -1.0  # roll that tips the top to c
-    ring = _rim(p_rel, R_rel, spec.height, spec.r_open)
+    shape = spec.cup(world)
+    ring = _rim(p_rel, R_rel, shape.height, pour_cavity(shape)[0])
 
     def lip(tilt: float) -> np.ndarray:  # the rim's lowest point at a tilt, from the grip site (world)
         pts = ring @ (R_pour @ _rot_z(s * tilt)).T
@@ -171,10 +175,11 @@ def expert(world, spec) -> Actions:
 def _out_fraction(world, spec) -> float:
     """Share of the episode's particles outside the container's outline (in its own frame)."""
     pos, R = world.pose(spec.body)
+    shape = spec.cup(world)
     out = 0
     for p in world.particles[: spec.n_particles]:
         local = R.T @ (world.d.xpos[p.body] - pos)
-        out += bool(np.hypot(local[0], local[1]) > spec.radius or abs(local[2]) > spec.height / 2 + 0.003)
+        out += bool(np.hypot(local[0], local[1]) > shape.radius or abs(local[2]) > shape.height / 2 + 0.003)
     return out / spec.n_particles
 
 

@@ -31,14 +31,18 @@ def expert(world, spec) -> Actions:
     body = spec.body
     pos, _ = world.pose(body)
     R_side = grip_rotation(X, Y)
+    pre, back = np.array([-0.13, 0.0, 0.05]), np.array([-0.07, 0.0, 0.0])
+    if spec.approach_yaw:  # motion variation: the side approach turned about z
+        Rz = _rot_z(spec.approach_yaw)
+        R_side, pre, back = Rz @ R_side, Rz @ pre, Rz @ back
     # 1. holder: pre-grasp 13 cm back and 5 cm up, 7 cm back, then onto the jar's middle
-    yield from mo.to_pose(holder, pos + (-0.13, 0.0, 0.05), R_side, 40, best=True)
-    yield from mo.to_pose(holder, pos + (-0.07, 0.0, 0.0), R_side, 20)
+    yield from mo.to_pose(holder, pos + pre, R_side, 40, best=True)
+    yield from mo.to_pose(holder, pos + back, R_side, 20)
     yield from mo.to_pose(holder, pos, R_side, 20)
     yield from mo.grip(holder, CLOSED, 15)
     # 2. twister: re-planned on the lid where it is now
     lid = world.d.xpos[world.m.body(LID_BODY).id].copy()
-    R_top = mo.top_down(0.0)
+    R_top = mo.top_down(spec.approach_yaw)  # standard: top_down(0.0)
     yield from mo.to_pose(twister, lid + (0, 0, 0.10), R_top, 40, best=True)
     yield from mo.to_pose(twister, lid - (0, 0, LID_GRIP_DEPTH), R_top, 25)
     yield from mo.grip(twister, CLOSED, 15)
@@ -53,3 +57,8 @@ def expert(world, spec) -> Actions:
     yield from mo.to_pose(twister, p + (0, 0, 0.02), R, 15)
     yield from mo.to_pose(twister, p + (0, 0, 0.10), R, 20)
     yield from mo.hold(10)
+
+
+def _rot_z(t: float) -> np.ndarray:
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task, validate_tags
+from dataset_builder.world.objects import STANDARD_SHAPES, SceneShapes
 
 GRASPABLE = tuple(o.value.replace(" ", "_") for o in GraspObject)  # model names of the five containers
 
@@ -137,13 +138,26 @@ def pick_agent(rng: np.random.Generator) -> Agent:
 
 
 class TaskBase:
-    """Interface of a task. Subclasses set `name` and implement the hooks."""
+    """Interface of a task. Subclasses set `name` and implement the hooks.
+
+    `run_episode` sets two attributes before `sample`, from the recording condition
+    (`dataset_builder.conditions`): `shapes`, the object dimensions of the episode's world (object
+    variation), and `yaw_offset`, the turn of the object of interest and of the expert's approach
+    (motion variation). Their defaults are the standard condition's, under which `sample` draws exactly
+    what it always drew.
+    """
 
     name: Task
     max_steps: int = 600
     # Model names of the objects the task's world compiles (World(include=...)), and its particles.
     objects: tuple[str, ...] = ()
     n_particles: int = 0
+    shapes: SceneShapes = STANDARD_SHAPES
+    yaw_offset: float = 0.0
+
+    def turned(self, yaw: float) -> float:
+        """A standard heading turned by the motion-variation offset (unchanged when there is none)."""
+        return yaw + self.yaw_offset if self.yaw_offset else yaw
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> EpisodeSpec:
         """Draws the episode's random choices."""

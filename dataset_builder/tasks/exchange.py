@@ -48,7 +48,9 @@ class ExchangeTask(TaskBase):
             side = [Location.LEFT, Location.TOP_LEFT]
         else:
             side = [Location.RIGHT, Location.TOP_RIGHT]
-        return ExchangeSpec(seed=-1, giver=giver, **sample_object_fields(rng, choices, side))
+        spec = ExchangeSpec(seed=-1, giver=giver, **sample_object_fields(rng, choices, side))
+        spec.yaw = self.turned(spec.yaw)  # both grippers close across the measured heading
+        return spec
 
     def reset_internal(self, world, spec: ExchangeSpec, rng: np.random.Generator) -> None:
         spec.place(world)

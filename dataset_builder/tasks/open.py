@@ -17,7 +17,7 @@ from dataset_builder.tasks.base import Choices, EpisodeSpec, TaskBase, pick_agen
 from policies_free_scripts import open as open_expert
 
 PAN, LID = "saucepan", "saucepan_lid"
-PAN_RADIUS, LID_RADIUS = 0.075, 0.082  # objects.make_saucepan / make_saucepan_lid
+PAN_RADIUS, LID_RADIUS = 0.075, 0.082  # objects.PanShape (the standard pan; a world's own: World.shapes)
 PLACE_DISTANCE = 0.20  # lid centre beside the pan centre (rims 4 cm apart)
 # Pan spawn region (its centre) and heading: the handle (local -y) points away from the robots (+x), so
 # it is never under the lid's path to either side.
@@ -28,6 +28,9 @@ PAN_YAW_JITTER = 0.35
 MIN_OFF_PAN = LID_RADIUS + PAN_RADIUS  # lid centre at least this far from the pan's axis (no overlap)
 MAX_SIDE_ANGLE = np.deg2rad(35.0)  # the lid's offset within this angle of the pan's left or right
 MAX_LID_TILT = np.deg2rad(10.0)
+# Motion variation turns the pan and the knob grasp by the full offset, the placement direction by this
+# share of it: at 40 deg x 0.5 the lid still lands well within MAX_SIDE_ANGLE of left or right.
+PLACE_TURN = 0.5
 
 
 @dataclass
@@ -67,7 +70,7 @@ class OpenTask(TaskBase):
         pan_xy = np.array([rng.uniform(*PAN_X), rng.uniform(*PAN_Y)])
         sign = 1.0 if side is Location.LEFT else -1.0
         target = pan_xy + (0.0, sign * PLACE_DISTANCE)
-        return OpenSpec(
+        spec = OpenSpec(
             seed=-1,
             agent=agent,
             side=side,
@@ -76,6 +79,15 @@ class OpenTask(TaskBase):
             grip_yaw=float(rng.uniform(-np.pi, np.pi)),
             target_xy=(float(target[0]), float(target[1])),
         )
+        if self.yaw_offset:  # motion variation: pan, knob grasp and placement direction turn
+            spec.pan_yaw = self.turned(spec.pan_yaw)
+            spec.grip_yaw = self.turned(spec.grip_yaw)
+            a = PLACE_TURN * self.yaw_offset
+            c, s = np.cos(a), np.sin(a)
+            off = np.array([0.0, sign * PLACE_DISTANCE])
+            t = pan_xy + np.array([c * off[0] - s * off[1], s * off[0] + c * off[1]])
+            spec.target_xy = (float(t[0]), float(t[1]))
+        return spec
 
     def reset_internal(self, world, spec: OpenSpec, rng: np.random.Generator) -> None:
         from dataset_builder.world.scene import TABLE_TOP_Z
@@ -101,7 +113,8 @@ class OpenTask(TaskBase):
             return False, f"the {spec.agent.value} still touches the lid"
         if tilt > MAX_LID_TILT:
             return False, f"the lid lies tilted by {np.rad2deg(tilt):.0f} deg"
-        if dist < MIN_OFF_PAN:
+        pan_shape = self.shapes.pan
+        if dist < pan_shape.lid_radius + pan_shape.radius:  # MIN_OFF_PAN for the standard pan
             return False, f"the lid lies only {dist:.3f} m from the pan's axis (overlaps it)"
         if angle > MAX_SIDE_ANGLE:
             return (

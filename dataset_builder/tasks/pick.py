@@ -40,7 +40,9 @@ class PickTask(TaskBase):
     def sample(self, rng: np.random.Generator, choices: Choices) -> PickSpec:
         agent = pick_agent(rng)
         locs = [loc for loc in Location if loc is not UNREACHABLE[agent]]
-        return PickSpec(seed=-1, agent=agent, **sample_object_fields(rng, choices, locs))
+        spec = PickSpec(seed=-1, agent=agent, **sample_object_fields(rng, choices, locs))
+        spec.yaw = self.turned(spec.yaw)  # the top-down grasp's wrist follows the measured heading
+        return spec
 
     def reset_internal(self, world, spec: PickSpec, rng: np.random.Generator) -> None:
         spec.place(world)

@@ -13,7 +13,7 @@ import numpy as np
 
 from dataset_builder.language.schema import Agent, Bowl, Color, GraspObject, Location, Quantity, Task
 from dataset_builder.tasks.base import Choices, EpisodeSpec, TaskBase, locate, location_xy, pick_agent
-from dataset_builder.world.objects import BOWL_SHAPES, GRASP_SHAPES, pour_cavity
+from dataset_builder.world.objects import CupShape, pour_cavity
 from dataset_builder.world.scene import object_name, pour_container_name
 from policies_free_scripts import pour as pour_expert
 
@@ -46,7 +46,11 @@ BOWLS = tuple(object_name(b.value) for b in Bowl)
 
 @dataclass
 class PourSpec(EpisodeSpec):
-    """One Pour episode (`plan` = the pour the expert attempts; the quantity tag is measured)."""
+    """One Pour episode (`plan` = the pour the expert attempts; the quantity tag is measured).
+
+    `approach_yaw` turns the side grasp's approach from radial (from the agent's base) about z (motion
+    variation). The container's dimensions are the world's (`cup`): object variation changes them.
+    """
 
     agent: Agent
     object: GraspObject
@@ -58,6 +62,7 @@ class PourSpec(EpisodeSpec):
     bowl_xy: tuple[float, float] = (0.0, 0.0)
     xy: tuple[float, float] = (0.0, 0.0)
     yaw: float = 0.0
+    approach_yaw: float = 0.0
 
     @property
     def body(self) -> str:
@@ -67,32 +72,30 @@ class PourSpec(EpisodeSpec):
     def bowl_body(self) -> str:
         return object_name(self.bowl.value)
 
-    @property
-    def height(self) -> float:
-        return GRASP_SHAPES[self.object].height
-
-    @property
-    def radius(self) -> float:
-        return GRASP_SHAPES[self.object].radius
+    def cup(self, world) -> CupShape:
+        """The container's outer shape in `world` (`World.shapes`)."""
+        return world.shapes.grasp[self.object]
 
     @property
     def necked(self) -> bool:
-        return GRASP_SHAPES[self.object].neck_radius is not None
+        return self.object is GraspObject.BOTTLE  # the one container with a neck (objects.GRASP_SHAPES)
 
     @property
     def n_particles(self) -> int:
         return N_PARTICLES
 
-    @property
-    def r_open(self) -> float:
-        return pour_cavity(GRASP_SHAPES[self.object])[0]
+
+def _turn(v: np.ndarray, angle: float) -> np.ndarray:
+    """A plan-view vector turned by `angle` (rad) about z."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
 def in_bowl(world, spec: PourSpec, p: np.ndarray) -> bool:
     """Whether a particle centre `p` lies inside the bowl: within its walls, between floor and rim."""
     pos, R = world.pose(spec.bowl_body)
     local = R.T @ (p - pos)
-    half, h = BOWL_SHAPES[spec.bowl]
+    half, h = world.shapes.bowls[spec.bowl]
     inner = half - BOWL_WALL
     if spec.bowl in (Bowl.BIG_CIRCULAR, Bowl.SMALL_CIRCULAR):
         inside = np.hypot(local[0], local[1]) < inner
@@ -105,7 +108,7 @@ def in_container(world, spec: PourSpec, p: np.ndarray) -> bool:
     """Whether a particle centre `p` lies within the container's outline (its cavity, in practice)."""
     pos, R = world.pose(spec.body)
     local = R.T @ (p - pos)
-    shape = GRASP_SHAPES[spec.object]
+    shape = spec.cup(world)
     return bool(np.hypot(local[0], local[1]) < shape.radius and abs(local[2]) < shape.height / 2 + 0.003)
 
 
@@ -168,6 +171,7 @@ class PourTask(TaskBase):
         bowl_xy = location_xy(loc, rng)
         xy = self._container_xy(agent, bowl, bowl_xy, obj, rng)
         yaw = float(rng.uniform(-0.6, 0.6)) if obj is GraspObject.MUG else float(rng.uniform(-np.pi, np.pi))
+        yaw = self.turned(yaw)  # with the approach (`approach_yaw`): the mug's handle stays clear
         return PourSpec(
             seed=-1,
             agent=agent,
@@ -180,22 +184,28 @@ class PourTask(TaskBase):
             bowl_xy=(float(bowl_xy[0]), float(bowl_xy[1])),
             xy=(float(xy[0]), float(xy[1])),
             yaw=yaw,
+            approach_yaw=self.yaw_offset,
         )
 
-    @staticmethod
     def _container_xy(
-        agent: Agent, bowl: Bowl, bowl_xy: np.ndarray, obj: GraspObject, rng: np.random.Generator
+        self, agent: Agent, bowl: Bowl, bowl_xy: np.ndarray, obj: GraspObject, rng: np.random.Generator
     ) -> np.ndarray:
-        """A start spot whose side-grasp corridor (radial from the agent's base) stays clear of the bowl."""
+        """A start spot whose side-grasp corridor stays clear of the bowl.
+
+        The corridor runs radially from the agent's base, turned by the motion variation's offset.
+        """
         sign = 1.0 if agent is Agent.LEFT else -1.0
         base = np.array(BASE_XY[agent])
-        rb = BOWL_SHAPES[bowl][0] * (1.0 if bowl in (Bowl.BIG_CIRCULAR, Bowl.SMALL_CIRCULAR) else np.sqrt(2))
-        rc = GRASP_SHAPES[obj].radius
+        round_bowl = bowl in (Bowl.BIG_CIRCULAR, Bowl.SMALL_CIRCULAR)
+        rb = self.shapes.bowls[bowl][0] * (1.0 if round_bowl else np.sqrt(2))
+        rc = self.shapes.grasp[obj].radius
         ok = []
         for x in SPOT_X:
             for y in SPOT_Y:
                 spot = np.array([x, sign * y])
                 a = (spot - base) / np.linalg.norm(spot - base)
+                if self.yaw_offset:
+                    a = _turn(a, self.yaw_offset)
                 rel = bowl_xy - spot
                 u, v = rel @ a, rel @ np.array([-a[1], a[0]])  # bowl centre along / across the approach
                 du = u - np.clip(u, -CORRIDOR[0], CORRIDOR[2])
@@ -216,7 +226,7 @@ class PourTask(TaskBase):
         """Stacks the particles in the cavity: layers of a triangular lattice, centred on a triangle."""
         from dataset_builder.world.scene import TABLE_TOP_Z
 
-        _, floor, r_cavity = pour_cavity(GRASP_SHAPES[spec.object])
+        _, floor, r_cavity = pour_cavity(spec.cup(world))
         pitch = 2 * PARTICLE_RADIUS + 0.0008
         layer = lattice_layer(r_cavity - PARTICLE_RADIUS - 0.0005, pitch)
         cx, cy = spec.xy

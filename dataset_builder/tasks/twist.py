@@ -32,11 +32,16 @@ SPAWN: dict[Agent, tuple[tuple[float, float], tuple[float, float]]] = {  # holde
 
 @dataclass
 class TwistSpec(EpisodeSpec):
-    """One Twist episode (agent = the robot turning the lid; the other one holds the jar)."""
+    """One Twist episode (agent = the robot turning the lid; the other one holds the jar).
+
+    `approach_yaw` turns the holder's side approach (standard: along +x) and the twister's wrist
+    (standard: fingers along y) about z (motion variation).
+    """
 
     agent: Agent
     xy: tuple[float, float] = (0.0, 0.0)
     yaw: float = 0.0
+    approach_yaw: float = 0.0
 
     @property
     def holder(self) -> Agent:
@@ -66,7 +71,13 @@ class TwistTask(TaskBase):
         agent = pick_agent(rng)
         x_range, y_range = SPAWN[other(agent)]
         x, y = rng.uniform(*x_range), rng.uniform(*y_range)
-        return TwistSpec(seed=-1, agent=agent, xy=(float(x), float(y)), yaw=float(rng.uniform(-np.pi, np.pi)))
+        yaw = self.turned(float(rng.uniform(-np.pi, np.pi)))
+        # The holder's approach turns towards its own side (its pre-grasp moves towards its own base):
+        # turned the other way, the arm reaches across the table and IK finds no pose (2/2 failures).
+        approach = 0.0
+        if self.yaw_offset:
+            approach = abs(self.yaw_offset) * (-1.0 if other(agent) is Agent.LEFT else 1.0)
+        return TwistSpec(seed=-1, agent=agent, xy=(float(x), float(y)), yaw=yaw, approach_yaw=approach)
 
     def reset_internal(self, world, spec: TwistSpec, rng: np.random.Generator) -> None:
         world.place(JAR, spec.xy, spec.yaw)

@@ -65,11 +65,20 @@ class BimanualTable(TwoArmEnv):
         n_particles: Pourable particles in the model (parked until a Pour episode uses them).
         include: Model names of the objects to compile (default: all). A task's world holds only what it
             uses: every parked free body still costs simulation time (24 particles double a step).
+        shapes: Dimensions of the objects (default the standard ones; object variation compiles others).
         **kwargs: Passed to robosuite's `TwoArmEnv` (e.g. `controller_configs`, `camera_heights`).
     """
 
-    def __init__(self, lowpoly: bool = True, n_particles: int = N_PARTICLES, include=None, **kwargs):
+    def __init__(
+        self,
+        lowpoly: bool = True,
+        n_particles: int = N_PARTICLES,
+        include=None,
+        shapes: objs.SceneShapes | None = None,
+        **kwargs,
+    ):
         self.include = None if include is None else set(include)
+        self.shapes = objs.STANDARD_SHAPES if shapes is None else shapes
         self.table_full_size = TABLE_SIZE
         self.table_offset = np.array((0.0, 0.0, TABLE_TOP_Z))
         self.n_particles = n_particles
@@ -113,13 +122,14 @@ class BimanualTable(TwoArmEnv):
             quat=lookat_quat(cam_pos, (-0.15, 0.0, 0.95)),
             camera_attribs={"fovy": "55"},
         )
+        shapes = self.shapes
         self.grasp_objects = {
-            k: objs.make_container(object_name(k.value), s) for k, s in objs.GRASP_SHAPES.items()
+            k: objs.make_container(object_name(k.value), s) for k, s in shapes.grasp.items()
         }
-        self.bowls = {b: objs.make_bowl(object_name(b.value), b) for b in Bowl}
-        self.twist_jar = objs.make_twist_jar("twist_jar")
-        self.saucepan = objs.make_saucepan("saucepan")
-        self.saucepan_lid = objs.make_saucepan_lid("saucepan_lid")
+        self.bowls = {b: objs.make_bowl(object_name(b.value), b, shape=shapes.bowls[b]) for b in Bowl}
+        self.twist_jar = objs.make_twist_jar("twist_jar", shapes.jar)
+        self.saucepan = objs.make_saucepan("saucepan", shapes.pan)
+        self.saucepan_lid = objs.make_saucepan_lid("saucepan_lid", shapes.pan.lid_radius)
         self.particles = [objs.make_particle(f"particle{i}") for i in range(self.n_particles)]
         everything = [
             *self.grasp_objects.values(),
@@ -130,7 +140,7 @@ class BimanualTable(TwoArmEnv):
         ]
         # Pour's containers (same shapes, with a cavity): compiled only into a world that names them
         self.pour_containers = {
-            k: objs.make_pour_container(pour_container_name(k.value), s) for k, s in objs.GRASP_SHAPES.items()
+            k: objs.make_pour_container(pour_container_name(k.value), s) for k, s in shapes.grasp.items()
         }
         if self.include is not None:
             everything += list(self.pour_containers.values())

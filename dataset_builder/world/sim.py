@@ -21,6 +21,7 @@ import numpy as np
 
 import dataset_builder.world  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dataset_builder.language.schema import Agent, Color
+from dataset_builder.world.objects import SceneShapes
 from dataset_builder.world.scene import FRONT_CAMERA, TABLE_TOP_Z, BimanualTable
 
 CONTROL_HZ = 20
@@ -44,6 +45,21 @@ COLOR_RGBA: dict[Color, tuple[float, float, float, float]] = {
     Color.ORANGE: (1.00, 0.55, 0.05, 1.0),
 }
 PARK_Z = -2.0  # parked objects float (gravity-compensated, collisions off) under the floor, out of view
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """A lighting of the scene (the lighting condition draws one per episode).
+
+    Attributes:
+        color: RGB tint (0..1 per channel) multiplied into every light and the headlight.
+        intensity: Brightness factor on top of the tint.
+        ambient: Ambient share added to the scene light (as a fraction of the tinted colour).
+    """
+
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    intensity: float = 1.0
+    ambient: float = 0.0
 
 
 @dataclass
@@ -95,13 +111,21 @@ class World:
         lowpoly: Render decimated robot meshes (see `dataset_builder.world.lowpoly`).
         n_particles: Particles compiled into the model for Pour.
         include: Model names of the objects to compile (default all; see `BimanualTable`).
+        shapes: Object dimensions (default the standard ones; `dataset_builder.world.variants`). Tasks and
+            experts read them back from `World.shapes`.
     """
 
     def __init__(
-        self, camera_size: int = 128, lowpoly: bool = True, n_particles: int | None = None, include=None
+        self,
+        camera_size: int = 128,
+        lowpoly: bool = True,
+        n_particles: int | None = None,
+        include=None,
+        shapes: SceneShapes | None = None,
     ):
         kwargs = {} if n_particles is None else {"n_particles": n_particles}
-        self.env = BimanualTable(lowpoly=lowpoly, include=include, **kwargs)
+        self.env = BimanualTable(lowpoly=lowpoly, include=include, shapes=shapes, **kwargs)
+        self.shapes: SceneShapes = self.env.shapes
         self.m: mujoco.MjModel = self.env.sim.model._model
         self.d: mujoco.MjData = self.env.sim.data._data
         self.m.opt.timestep = TIMESTEP
@@ -116,6 +140,7 @@ class World:
         hinge = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, "twist_jar_lid_hinge")
         self.lid_hinge_qpos = int(self.m.jnt_qposadr[hinge]) if hinge >= 0 else -1  # -1: no twist jar
         self.home_qpos = self.d.qpos.copy()
+        self._light_defaults = self._lighting_fields()
         self.scratch = mujoco.MjData(self.m)  # IK and collision checks never touch the live state
         self._renderer: mujoco.Renderer | None = None
         self.reset()
@@ -214,6 +239,7 @@ class World:
         """Restores the initial state: arms at home, grippers open, every object parked."""
         mujoco.mj_resetData(self.m, self.d)
         self.d.qpos[:] = self.home_qpos
+        self.set_lighting(None)
         for body in [*self.bodies.values(), *self.particles]:
             self.park(body.name)
         for arm in self.arms.values():
@@ -261,6 +287,41 @@ class World:
     def set_color(self, name: str, color: Color | str) -> None:
         """Recolors an object's visual geoms (no recompilation needed)."""
         self.m.geom_rgba[self.body(name).visual_geoms] = COLOR_RGBA[Color(color)]
+
+    # ----------------------------------------------------------------------------------------- lighting
+    def _lighting_fields(self) -> dict[str, np.ndarray]:
+        m, h = self.m, self.m.vis.headlight
+        return {
+            "light_diffuse": m.light_diffuse.copy(),
+            "light_ambient": m.light_ambient.copy(),
+            "light_specular": m.light_specular.copy(),
+            "head_diffuse": h.diffuse.copy(),
+            "head_ambient": h.ambient.copy(),
+            "head_specular": h.specular.copy(),
+        }
+
+    def set_lighting(self, light: Lighting | None) -> None:
+        """Tints and scales the scene's lights (None: the compiled defaults). Rendering only, no physics.
+
+        MuJoCo's renderer reads `light_*` and `vis.headlight` at every `update_scene`, so changing them at
+        run time needs no recompilation; `reset` restores the defaults.
+        """
+        m, h, d = self.m, self.m.vis.headlight, self._light_defaults
+        if light is None:
+            m.light_diffuse[:] = d["light_diffuse"]
+            m.light_ambient[:] = d["light_ambient"]
+            m.light_specular[:] = d["light_specular"]
+            h.diffuse[:] = d["head_diffuse"]
+            h.ambient[:] = d["head_ambient"]
+            h.specular[:] = d["head_specular"]
+            return
+        rgb = np.asarray(light.color, float) * light.intensity
+        m.light_diffuse[:] = np.clip(d["light_diffuse"] * rgb, 0.0, 1.0)
+        m.light_ambient[:] = np.clip(d["light_ambient"] + light.ambient * rgb, 0.0, 1.0)
+        m.light_specular[:] = np.clip(d["light_specular"] * rgb, 0.0, 1.0)
+        h.diffuse[:] = np.clip(d["head_diffuse"] * rgb, 0.0, 1.0)
+        h.ambient[:] = np.clip(d["head_ambient"] * rgb, 0.0, 1.0)
+        h.specular[:] = np.clip(d["head_specular"] * rgb, 0.0, 1.0)
 
     # ----------------------------------------------------------------------------------------- stepping
     def step(self, action: np.ndarray, n: int = 1) -> None:

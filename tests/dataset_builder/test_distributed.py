@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dataset_builder import features as F
-from dataset_builder.distributed import make_executor, n_shards, record_sharded
+from dataset_builder.distributed import make_executor, n_shards, record_sharded, shard_summary, shards_done
 from dataset_builder.record import RecordConfig
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
@@ -55,6 +55,13 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
         np.testing.assert_array_equal(x["states"], y["states"])
         np.testing.assert_array_equal(x["actions"], y["actions"])
     assert record_sharded(sharded) == merged  # complete: a rerun does nothing
+    # The final summary and the progress bar read the shards' stats: every episode, per task.
+    summary = shard_summary(sharded, merged, wall_s=10.0)
+    assert {t.value: n for t, n in summary.recorded.items()} == {"pick": 2, "exchange": 1}
+    assert all(summary.attempts[t] >= summary.recorded[t] for t in summary.recorded)
+    assert shards_done(sharded)[0] == 3
+    report = summary.report()
+    assert "pick" in report and "episodes=    2" in report and "episodes/hour" in report
 
 
 def test_slurm_pipeline_is_built_without_a_cluster(tmp_path):
