@@ -7,7 +7,9 @@ steps per second and seconds per Pick episode (expert IK included) for physics o
 arms as MuJoCo position servos, one `mj_step(nstep=25)` per 20 Hz step);
 (2) the same with a 128 px front-camera render at every control step; (3) robosuite's own
 `env.step` with the stock OSC_POSE composite controller of the UR5e on the same compiled scene (same
-objects), stepping the same number of control steps. Prints JSON lines and the ratios.
+objects), stepping the same number of control steps; (4) seconds per episode of the other tasks
+(`--tasks`), physics only and with rendering, so Pour's particle cost is reported on its own line.
+Prints JSON lines and the ratios.
 Targets (issue): fast path >= 3x the stock step rate; <= 50 ms per 128 px frame.
 """
 
@@ -44,17 +46,18 @@ def raw_steps(worlds: WorldPool, n_steps: int) -> dict:
     return {"path": "servo World.step", "steps": n_steps, "steps_per_s": n_steps / wall}
 
 
-def ours(worlds: WorldPool, episodes: int, render: bool) -> dict:
-    """Whole Pick episodes (expert planning included), optionally rendering every control step."""
-    worlds.get("pick")  # compiled before timing
+def ours(worlds: WorldPool, episodes: int, render: bool, task: str = "pick") -> dict:
+    """Whole episodes of `task` (expert planning included), optionally rendering every control step."""
+    worlds.get(task)  # compiled before timing
     steps, wall, render_s = 0, 0.0, 0.0
     for k in range(episodes):
         t0 = time.perf_counter()
-        ep = run_episode(worlds.get("pick"), "pick", 1000 + k, render=render)
+        ep = run_episode(worlds.get(task), task, 1000 + k, render=render)
         wall += time.perf_counter() - t0
         steps += len(ep.states)
         render_s += ep.timings["render_s"]
     out = {
+        "task": task,
         "path": "servo+render" if render else "servo",
         "steps": steps,
         "steps_per_s": steps / wall,
@@ -96,8 +99,12 @@ def stock_osc(n_steps: int) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--tasks", default="exchange,twist,open,pour", help="also timed per task (pour separately)")
     args = p.parse_args()
     worlds = WorldPool()
+    for task in [t for t in args.tasks.split(",") if t]:  # seconds per episode of every task
+        for render in (False, True):
+            print(json.dumps(ours(worlds, args.episodes, render=render, task=task)), flush=True)
     fast = ours(worlds, args.episodes, render=False)
     print(json.dumps(fast), flush=True)
     rendered = ours(worlds, args.episodes, render=True)

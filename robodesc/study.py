@@ -403,7 +403,7 @@ def run_row(key: str, cfg: ComparisonConfig, train_set: DatasetConfig) -> dict:
             min_lr=min(1e-5, cfg.lr, cfg.m2t_lr),
             seed=cfg.seed,
             eval_every=0,
-            save_every=cfg.scale.steps,
+            save_every=min(cfg.scale.steps, 500),  # an interrupted row resumes from its last save
             log_every=max(1, cfg.scale.steps // 20),
             num_threads=cfg.num_threads,
             device=cfg.device,
