@@ -99,7 +99,7 @@ def stock_osc(n_steps: int) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--tasks", default="exchange,twist,open,pour", help="also timed per task (pour separately)")
+    p.add_argument("--tasks", default="exchange,twist,open,pour", help="tasks timed per episode")
     args = p.parse_args()
     worlds = WorldPool()
     for task in [t for t in args.tasks.split(",") if t]:  # seconds per episode of every task
