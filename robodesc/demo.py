@@ -5,7 +5,8 @@
 Records a few episodes of every implemented task into `<output_dir>/dataset` (a LeRobotDataset, with
 its card) and a disjoint test split into `<output_dir>/dataset_test`, validates both, trains the
 captioner for a few steps (`<output_dir>/model`) and evaluates it on the test split
-(`<output_dir>/eval/results.json`, `results.md`, figures). A few steps on a handful of episodes shows
+(`<output_dir>/eval/results.json`, `results.md`, figures), and renders the model card
+(`<output_dir>/model/README.md`, the metrics as model-index YAML). A few steps on a handful of episodes shows
 the pipeline, not the quality: see the README for the full-size commands and numbers. Recording
 resumes where an interrupted demo stopped.
 """
@@ -121,7 +122,13 @@ def train_and_evaluate(cfg: DemoConfig, rec, test, out: Path) -> dict:
     table = out / "eval" / "results.md"
     if table.is_file():
         print(table.read_text())  # noqa: T201
-    return {"model": model_dir, "eval": out / "eval", "metrics": metrics}
+    from cards.model_card import write_model_card
+
+    card = write_model_card(
+        model_dir / "checkpoints" / "last", out / "eval" / "results.json", model_dir / "README.md"
+    )
+    print(f"Model card: {card}  (publish: python -m robodesc.hub push --checkpoint ... --repo-id NAME/ID)")  # noqa: T201
+    return {"model": model_dir, "eval": out / "eval", "metrics": metrics, "model_card": card}
 
 
 def main(argv: list[str] | None = None) -> int:
