@@ -193,8 +193,20 @@ class RecordCLIConfig(RecordConfig):
         return RecordConfig(**{f.name: getattr(self, f.name) for f in fields(RecordConfig)})
 
 
+def underscore_flags(argv: list[str]) -> list[str]:
+    """`--camera-size=64` -> `--camera_size=64`: the dashed spelling of our flags, as well as draccus' own."""
+    out = []
+    for arg in argv:
+        if arg.startswith("--"):
+            name, sep, value = arg[2:].partition("=")
+            arg = "--" + name.replace("-", "_") + sep + value
+        out.append(arg)
+    return out
+
+
 def parse_config(cls, argv: list[str] | None):
     """Draccus parsing that surfaces our own validation errors instead of draccus' generic wrapper."""
+    argv = underscore_flags(sys.argv[1:] if argv is None else list(argv))
     try:
         return draccus.parse(cls, args=argv)
     except draccus.utils.ParsingError as e:

@@ -131,8 +131,8 @@ class World:
         self.m.opt.timestep = TIMESTEP
         self.m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         if self.env.particles:
-            # Pour's particles in contact make Newton's dense Hessian the cost of a step (5.7 of 7.9 s of a
-            # pour episode); conjugate gradient reached the same outcome in 5.3 s (bench/experts.py checks it).
+            # Pour's particles in contact make Newton's dense Hessian the cost of a step (5.7 of 7.9 s of
+            # a pour episode); conjugate gradient reached the same outcome in 5.3 s (bench/experts.py).
             self.m.opt.solver = mujoco.mjtSolver.mjSOL_CG
         self.camera_size = camera_size
         self.arms = {arm.side: arm for arm in self._make_arms()}

@@ -168,3 +168,16 @@ def test_cli_help_lists_the_flags():
     for flag in ("--tasks", "--episodes", "--root", "--seed", "--workers", "--fps", "--push_to_hub"):
         assert flag in proc.stdout
     assert "Total number of episodes" in proc.stdout
+
+
+def test_flags_take_the_dashed_spelling_too():
+    from dataset_builder.record import RecordCLIConfig, parse_config
+
+    cli = parse_config(
+        RecordCLIConfig,
+        ["--camera-size=64", "--repo-id", "me/x", "--push-to-hub=me/x", "--max_attempts=2", "--tasks=pick"],
+    )
+    assert (cli.camera_size, cli.repo_id, cli.push_to_hub, cli.max_attempts) == (64, "me/x", "me/x", 2)
+    assert cli.tasks == "pick"  # values keep their dashes and underscores as given
+    with pytest.raises(RecordError, match="camera_size"):
+        parse_config(RecordCLIConfig, ["--camera-size=8"])
