@@ -23,12 +23,13 @@ from typing import Any, ClassVar
 
 import draccus
 import torch
+import torch.nn.functional as F  # noqa: N812
 from huggingface_hub import PyTorchModelHubMixin, hf_hub_download
 from safetensors.torch import load_model
 from torch import Tensor, nn
 
 from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, WEIGHTS_FILE
-from robodesc.data.vocab import Vocabulary
+from robodesc.data.vocab import PAD_ID, Vocabulary
 
 logger = logging.getLogger(__name__)
 
@@ -82,8 +83,30 @@ class RobodescModel(
         super().__init__()
         if not isinstance(config, self.config_class):
             raise TypeError(f"`config` must be a {self.config_class.__name__}. Got {type(config).__name__}.")
+        if vocab is not None and len(vocab) != config.vocab_size:
+            raise ValueError(
+                f"`config.vocab_size` ({config.vocab_size}) must equal len(vocab) ({len(vocab)}); "
+                "build the config with vocab_size=len(vocab)."
+            )
         self.config = config
         self.vocab = vocab
+
+    # ------------------------------------------------------------------------------------------ loss
+    @staticmethod
+    def caption_loss(logits: Tensor, targets: Tensor) -> tuple[Tensor, dict[str, float]]:
+        """Teacher-forced cross entropy of (B, L, V) logits against (B, L) targets, ignoring ``<pad>``.
+
+        Returns:
+            The mean token loss and scalars ``loss``, ``token_acc`` (share of target tokens predicted
+            right by argmax) and ``n_tokens``.
+        """
+        loss = F.cross_entropy(logits.flatten(0, 1).float(), targets.flatten(), ignore_index=PAD_ID)
+        with torch.no_grad():
+            mask = targets != PAD_ID
+            n_tokens = int(mask.sum())
+            correct = int(((logits.argmax(dim=-1) == targets) & mask).sum())
+        scalars = {"loss": loss.item(), "token_acc": correct / max(n_tokens, 1), "n_tokens": float(n_tokens)}
+        return loss, scalars
 
     # ----------------------------------------------------------------------------------------- optimizer
     def configure_optimizers(

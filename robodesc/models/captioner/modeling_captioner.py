@@ -342,12 +342,7 @@ class CaptionerModel(RobodescModel):
     name = "captioner"
 
     def __init__(self, config: CaptionerConfig, vocab: Vocabulary | None = None) -> None:
-        super().__init__(config, vocab)
-        if vocab is not None and len(vocab) != config.vocab_size:
-            raise ValueError(
-                f"`config.vocab_size` ({config.vocab_size}) must equal len(vocab) ({len(vocab)}); "
-                "build the config with vocab_size=len(vocab)."
-            )
+        super().__init__(config, vocab)  # checks len(vocab) == config.vocab_size
         self.model = Captioner(config)
 
     # ------------------------------------------------------------------------------------ training
@@ -368,16 +363,7 @@ class CaptionerModel(RobodescModel):
         tokens = tokens[:, :length]
         inputs, targets = tokens[:, :-1], tokens[:, 1:]  # (B, L-1)
         logits = self.model.teacher_forced_logits(inputs, self.model.encode(batch))  # (B, L-1, V)
-        loss = F.cross_entropy(logits.flatten(0, 1).float(), targets.flatten(), ignore_index=PAD_ID)
-        with torch.no_grad():
-            mask = targets != PAD_ID
-            n_tokens = int(mask.sum())
-            correct = int(((logits.argmax(dim=-1) == targets) & mask).sum())
-        return loss, {
-            "loss": loss.item(),
-            "token_acc": correct / max(n_tokens, 1),
-            "n_tokens": float(n_tokens),
-        }
+        return self.caption_loss(logits, targets)
 
     # ------------------------------------------------------------------------------------ decoding
     def step(

@@ -300,12 +300,7 @@ class M2TModel(RobodescModel):
     name = "m2t"
 
     def __init__(self, config: M2TConfig, vocab: Vocabulary | None = None) -> None:
-        super().__init__(config, vocab)
-        if vocab is not None and len(vocab) != config.vocab_size:
-            raise ValueError(
-                f"`config.vocab_size` ({config.vocab_size}) must equal len(vocab) ({len(vocab)}); "
-                "build the config with vocab_size=len(vocab)."
-            )
+        super().__init__(config, vocab)  # checks len(vocab) == config.vocab_size
         self.model = M2T(config)
 
     def configure_optimizers(
@@ -329,16 +324,7 @@ class M2TModel(RobodescModel):
         length = int((tokens != PAD_ID).sum(dim=1).max())  # trailing all-pad columns carry no loss
         inputs, targets = tokens[:, : length - 1], tokens[:, 1:length]  # (B, L-1)
         logits = self.teacher_forced_logits(batch, inputs)  # (B, L-1, V)
-        loss = F.cross_entropy(logits.flatten(0, 1).float(), targets.flatten(), ignore_index=PAD_ID)
-        with torch.no_grad():
-            mask = targets != PAD_ID
-            n_tokens = int(mask.sum())
-            correct = int(((logits.argmax(dim=-1) == targets) & mask).sum())
-        return loss, {
-            "loss": loss.item(),
-            "token_acc": correct / max(n_tokens, 1),
-            "n_tokens": float(n_tokens),
-        }
+        return self.caption_loss(logits, targets)
 
     # ------------------------------------------------------------------------------------ decoding
     def step(self, tokens: Tensor, cache: Tensor, memory: M2TMemory) -> tuple[Tensor, Tensor, None]:
