@@ -138,8 +138,13 @@ def _lerobot_pushes_card(card) -> Iterator[None]:
         lerobot_dataset.create_lerobot_dataset_card = original
 
 
-def _what_failed(e: BaseException) -> str:
-    """The failed step and its cause, e.g. 'committing files (POST .../commit/main answered 500: ...)'."""
+def what_failed(e: BaseException, steps: dict[str, str] = _STEPS) -> str:
+    """The failed step and its cause, e.g. 'committing files (POST .../commit/main answered 500: ...)'.
+
+    Args:
+        e: The exception a huggingface_hub call raised.
+        steps: URL fragment of a Hub API call -> the step it belongs to.
+    """
     import httpx
 
     response = getattr(e, "response", None)
@@ -151,7 +156,7 @@ def _what_failed(e: BaseException) -> str:
     if request is None:
         return f"{type(e).__name__}: {e}"
     url = str(request.url)
-    step = next((s for frag, s in _STEPS.items() if frag in url), "a Hub request")
+    step = next((s for frag, s in steps.items() if frag in url), "a Hub request")
     if isinstance(response, httpx.Response):
         detail = getattr(e, "server_message", None) or response.reason_phrase
         return f"{step} ({request.method} {url} answered {response.status_code}: {detail})"
@@ -208,7 +213,7 @@ def push_dataset(root: str | Path, repo_id: str, private: bool = False, decode_v
     except (httpx.HTTPError, OSError, ValueError) as e:  # HfHubHTTPError is both; ValueError: card rejected
         raise PushError(
             f"upload of {root} to dataset repo {repo_id} on {constants.ENDPOINT} failed while "
-            f"{_what_failed(e)}. "
+            f"{what_failed(e)}. "
             "The local dataset is unchanged; the Hub repo may hold a partial upload: re-run to complete it."
         ) from e
     url = f"{constants.ENDPOINT}/datasets/{repo_id}"

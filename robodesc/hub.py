@@ -25,6 +25,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from dataset_builder.push import what_failed
 from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, WEIGHTS_FILE
 from robodesc.models import MODELS, RobodescModel
 
@@ -78,26 +79,6 @@ def check_target(repo_id: str) -> None:
             f"cannot upload to {repo_id}: no Hugging Face token; set HF_TOKEN or run `hf auth login`",
             refused=True,
         )
-
-
-def _what_failed(e: BaseException) -> str:
-    """The failed step and its cause, e.g. 'committing files (POST .../commit/main answered 500: ...)'."""
-    import httpx
-
-    response = getattr(e, "response", None)
-    request = None
-    try:
-        request = response.request if isinstance(response, httpx.Response) else e.request  # type: ignore[attr-defined]
-    except (RuntimeError, AttributeError):  # httpx raises RuntimeError when no request is attached
-        request = None
-    if request is None:
-        return f"{type(e).__name__}: {e}"
-    url = str(request.url)
-    step = next((s for frag, s in _STEPS.items() if frag in url), "a Hub request")
-    if isinstance(response, httpx.Response):
-        detail = getattr(e, "server_message", None) or response.reason_phrase
-        return f"{step} ({request.method} {url} answered {response.status_code}: {detail})"
-    return f"{step} ({request.method} {url}: {type(e).__name__}: {e})"
 
 
 def stage(checkpoint: Path, results: dict | None, repo_id: str, folder: Path) -> list[str]:
@@ -174,7 +155,7 @@ def push_model(
         except (httpx.HTTPError, OSError, ValueError) as e:  # HfHubHTTPError is an httpx.HTTPError
             raise HubPushError(
                 f"upload of {folder} to model repo {repo_id} on {constants.ENDPOINT} failed while "
-                f"{_what_failed(e)}. The checkpoint is unchanged; re-run to complete the upload."
+                f"{what_failed(e, _STEPS)}. The checkpoint is unchanged; re-run to complete the upload."
             ) from e
     url = f"{constants.ENDPOINT}/{repo_id}"
     logger.info("uploaded %s to %s", folder, url)
