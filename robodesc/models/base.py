@@ -49,6 +49,28 @@ class ModelConfig(draccus.ChoiceRegistry, abc.ABC):
         """The model draccus picks when ``--model.type`` is not given (so ``--model.hidden=512`` works)."""
         return DEFAULT_MODEL_TYPE
 
+    def check_decoder_fields(self) -> None:
+        """Validates the fields every captioning model has (``vocab_size``, ``max_len``, ``dropout``).
+
+        Raises:
+            ValueError: Naming the bad field and its value.
+        """
+        if not isinstance(self.vocab_size, int) or self.vocab_size < 5:
+            raise ValueError(
+                f"`vocab_size` must be an integer >= 5 (4 special tokens + 1 word). Got {self.vocab_size!r}."
+            )
+        if not isinstance(self.max_len, int) or self.max_len < 3:
+            raise ValueError(
+                f"`max_len` must be an integer >= 3 (<sos>, one word, <eos>). Got {self.max_len!r}."
+            )
+        if (
+            isinstance(self.dropout, bool)
+            or not isinstance(self.dropout, int | float)
+            or not 0.0 <= self.dropout < 1.0
+        ):
+            raise ValueError(f"`dropout` must be a float in [0, 1). Got {self.dropout!r}.")
+        self.dropout = float(self.dropout)
+
     @property
     def type(self) -> str:
         """The registered name of this config (``--model.type``)."""

@@ -130,21 +130,7 @@ class CaptionerConfig(ModelConfig):
                 f"`image_size` must be an integer >= {min_side} for {len(self.cnn_channels)} stride-2 convs. "
                 f"Got {self.image_size!r}."
             )
-        if not isinstance(self.vocab_size, int) or self.vocab_size < 5:
-            raise ValueError(
-                f"`vocab_size` must be an integer >= 5 (4 special tokens + 1 word). Got {self.vocab_size!r}."
-            )
-        if not isinstance(self.max_len, int) or self.max_len < 3:
-            raise ValueError(
-                f"`max_len` must be an integer >= 3 (<sos>, one word, <eos>). Got {self.max_len!r}."
-            )
-        if (
-            isinstance(self.dropout, bool)
-            or not isinstance(self.dropout, int | float)
-            or not 0.0 <= self.dropout < 1.0
-        ):
-            raise ValueError(f"`dropout` must be a float in [0, 1). Got {self.dropout!r}.")
-        self.dropout = float(self.dropout)
+        self.check_decoder_fields()
 
     @classmethod
     def preset(cls, name: str, **overrides: object) -> CaptionerConfig:

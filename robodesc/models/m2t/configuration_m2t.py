@@ -100,21 +100,7 @@ class M2TConfig(ModelConfig):
                 raise ValueError(f"`{name}` must be a positive integer. Got {value!r}.")
         if self.d_model % self.n_heads:
             raise ValueError(f"`d_model` ({self.d_model}) must be divisible by `n_heads` ({self.n_heads}).")
-        if not isinstance(self.vocab_size, int) or self.vocab_size < 5:
-            raise ValueError(
-                f"`vocab_size` must be an integer >= 5 (4 special tokens + 1 word). Got {self.vocab_size!r}."
-            )
-        if not isinstance(self.max_len, int) or self.max_len < 3:
-            raise ValueError(
-                f"`max_len` must be an integer >= 3 (<sos>, one word, <eos>). Got {self.max_len!r}."
-            )
-        if (
-            isinstance(self.dropout, bool)
-            or not isinstance(self.dropout, int | float)
-            or not 0.0 <= self.dropout < 1.0
-        ):
-            raise ValueError(f"`dropout` must be a float in [0, 1). Got {self.dropout!r}.")
-        self.dropout = float(self.dropout)
+        self.check_decoder_fields()
 
     @classmethod
     def preset(cls, name: str, **overrides: object) -> M2TConfig:
