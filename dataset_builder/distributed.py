@@ -100,7 +100,9 @@ class RecordShard(PipelineStep):
 def write_shard_stats(root: Path, summary) -> None:
     """Adds one run's counts to the shard's `SHARD_STATS` file (a resumed shard adds to what was there)."""
     path = root / "meta" / SHARD_STATS
-    old = json.loads(path.read_text()) if path.is_file() else {}
+    old = {}
+    with contextlib.suppress(OSError, ValueError):  # none yet (or unreadable): this run's counts only
+        old = json.loads(path.read_text())
     stats = {
         "recorded": dict(
             Counter(old.get("recorded", {})) + Counter({t.value: n for t, n in summary.recorded.items()})
@@ -112,7 +114,9 @@ def write_shard_stats(root: Path, summary) -> None:
         "skipped": old.get("skipped", []) + summary.skipped,
         "timings": dict(Counter(old.get("timings", {})) + Counter(summary.timings)),
     }
-    path.write_text(json.dumps(stats, indent=1))
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(stats, indent=1))
+    tmp.replace(path)  # atomic: a SIGKILL mid-write leaves the previous file, never half of one
 
 
 def _shard_roots(cfg) -> list[Path]:
@@ -157,10 +161,10 @@ def shard_summary(cfg, root: Path, wall_s: float):
 
     summary = RecordSummary(root=root, wall_s=wall_s)
     for shard in _shard_roots(cfg):
-        path = shard / "meta" / SHARD_STATS
-        if not path.is_file():
+        try:
+            s = json.loads((shard / "meta" / SHARD_STATS).read_text())
+        except (OSError, ValueError):  # a shard without stats (recorded before they existed)
             continue
-        s = json.loads(path.read_text())
         summary.recorded.update({Task(t): n for t, n in s["recorded"].items()})
         summary.attempts.update({Task(t): n for t, n in s["attempts"].items()})
         summary.failures += s["failures"]
