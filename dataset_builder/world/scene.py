@@ -29,6 +29,12 @@ TABLE_SIZE = (0.8, 1.2, 0.05)
 TABLE_TOP_Z = 0.8
 ROBOT_Y = 0.30  # bases at y = -0.30 (robot0, the right robot) and +0.30 (robot1, the left robot)
 FRONT_CAMERA = "front"
+# The front camera: where it stands, what it looks at, its vertical field of view (degrees). Close enough
+# that a container is ~10 x 20 px at 128 px (from (1.25, 0, 1.75) it was ~4 x 8 px, too few to tell a mug
+# from a jar); the table cells of every task, the lids' landing spots and the arms' bases stay in view.
+CAMERA_POS = (0.85, 0.0, 1.45)
+CAMERA_TARGET = (-0.1, 0.0, 0.9)
+CAMERA_FOVY = 52.0
 N_PARTICLES = 24
 
 
@@ -115,12 +121,11 @@ class BimanualTable(TwoArmEnv):
             table_offset=self.table_offset,
         )
         arena.set_origin([0, 0, 0])
-        cam_pos = (1.25, 0.0, 1.75)
         arena.set_camera(
             FRONT_CAMERA,
-            pos=cam_pos,
-            quat=lookat_quat(cam_pos, (-0.15, 0.0, 0.95)),
-            camera_attribs={"fovy": "55"},
+            pos=CAMERA_POS,
+            quat=lookat_quat(CAMERA_POS, CAMERA_TARGET),
+            camera_attribs={"fovy": f"{CAMERA_FOVY:g}"},
         )
         shapes = self.shapes
         self.grasp_objects = {
