@@ -112,23 +112,33 @@ class Motion:
 
         IK at every control step, warm-started from the previous solution, so the tool keeps a controlled
         orientation on the way (a joint-space segment between two upright poses tilts in between, which
-        spills what an open container holds). Smoothstep timing over 80% of the steps, like `move`.
+        spills what an open container holds). Smoothstep timing over 80% of the steps, like `move`. The
+        whole line is planned before the first step, so a PlanningError leaves the arm where it was.
         """
+        for q in self.plan_line(side, pos, R, steps):
+            self.q[side] = q
+            yield self.action()
+
+    def plan_line(self, side: Agent, pos, R, steps: int) -> list[np.ndarray]:
+        """The joint targets of `line` (nothing moves); raises PlanningError if a step has no IK solution."""
         ik = self.ik[side]
-        p0, R0 = ik._fk(self.q[side])
+        q_prev = self.q[side]
+        p0, R0 = ik._fk(q_prev)
         p1 = np.asarray(pos, float)
         q0, q1 = _quat(R0), _quat(np.asarray(R, float))
         n_move = max(1, int(round(0.8 * steps)))
+        out = []
         for t in range(steps):
             s = min(1.0, (t + 1) / n_move)
             s = s * s * (3 - 2 * s)
             Rs = np.empty(9)
             mujoco.mju_quat2Mat(Rs, _slerp(q0, q1, s))
-            r = ik.solve(p0 + s * (p1 - p0), Rs.reshape(3, 3), self.q[side])
+            r = ik.solve(p0 + s * (p1 - p0), Rs.reshape(3, 3), q_prev)
             if not r.ok:
                 raise PlanningError(f"{side.value}: no IK solution on the line to {np.round(p1, 3).tolist()}")
-            self.q[side] = r.q
-            yield self.action()
+            q_prev = r.q
+            out.append(r.q)
+        return out
 
 
 def _quat(R: np.ndarray) -> np.ndarray:

@@ -39,6 +39,10 @@ SPOT_Y = (-0.12, -0.04, 0.04, 0.12, 0.20, 0.28)
 SPOT_JITTER = 0.01
 CORRIDOR = (0.20, 0.065, 0.045)  # back, half width, front (from the container's centre)
 BASE_XY = {Agent.LEFT: (-0.56, 0.30), Agent.RIGHT: (-0.56, -0.30)}  # robot bases (scene.py; tested)
+# A bowl in the back corner in front of the pouring robot's own base puts the pour pose where the arm cannot
+# carry the container upright (14 of the 22 failures in 422 recorded pours were this case): a robot never
+# pours into that corner (the other robot does). Pick's UNREACHABLE is the mirror image of this.
+BOWL_UNREACHABLE = {Agent.RIGHT: Location.BOTTOM_RIGHT, Agent.LEFT: Location.BOTTOM_LEFT}
 
 CONTAINERS = tuple(pour_container_name(o.value) for o in GraspObject)
 BOWLS = tuple(object_name(b.value) for b in Bowl)
@@ -156,13 +160,16 @@ class PourTask(TaskBase):
     """Pour (Table 4.1: action, agent, color1, object1, color2, object2, direction, quantity)."""
 
     name = Task.POUR
-    max_steps = 400
+    max_steps = 450
     objects = CONTAINERS + BOWLS
     n_particles = N_PARTICLES
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> PourSpec:
         agent = pick_agent(rng)
         loc = list(Location)[int(rng.integers(len(Location)))]
+        if loc is BOWL_UNREACHABLE[agent]:  # redrawn: only these episodes differ from before
+            others = [x for x in Location if x is not loc]
+            loc = others[int(rng.integers(len(others)))]
         bowl = list(Bowl)[int(rng.integers(len(Bowl)))]
         obj = choices.pick_object(rng)
         color = choices.pick_color(rng)

@@ -128,6 +128,32 @@ def test_pour_quantity_thresholds():
     assert quantity({"bowl": 11, "container": 2, "spilled": 3}) is None  # emptied: not "partially"
 
 
+def test_pour_never_puts_the_bowl_before_the_pouring_robots_base():
+    from dataset_builder.tasks import Choices
+    from dataset_builder.tasks.pour import BOWL_UNREACHABLE, PourTask
+
+    pairs = set()
+    for seed in range(400):
+        spec = PourTask().sample(np.random.default_rng(seed), Choices().for_task(Task.POUR))
+        pairs.add((spec.agent, spec.location))
+    assert not pairs & set(BOWL_UNREACHABLE.items())
+    assert len(pairs) == 2 * len(Location) - 2  # every other (agent, location) pair still occurs
+    # the corner is still poured into, by the other robot
+    assert {(Agent.LEFT, Location.BOTTOM_RIGHT), (Agent.RIGHT, Location.BOTTOM_LEFT)} <= pairs
+
+
+def test_line_planned_whole_before_moving(pool):
+    """An unreachable line raises before a single step, so the arm's target is left where it was."""
+    from policies_free_scripts.common import Motion, PlanningError
+
+    mo = Motion(pool.get(Task.POUR))
+    q = mo.q[Agent.RIGHT].copy()
+    _, R = mo.ik[Agent.RIGHT]._fk(q)
+    with pytest.raises(PlanningError, match="no IK solution on the line"):
+        list(mo.line(Agent.RIGHT, (3.0, 0.0, 1.0), R, 10))
+    np.testing.assert_array_equal(mo.q[Agent.RIGHT], q)
+
+
 def test_pour_robot_bases_match_the_model(pool):
     from dataset_builder.tasks.pour import BASE_XY
     from policies_free_scripts.pour import base_xy
