@@ -44,7 +44,7 @@ from robodesc.data import (
 from robodesc.data.episodes import JointSampling
 from robodesc.data.vocab import tokenize
 from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS, TAG_METRIC_NAMES, compute_tag_metrics
-from robodesc.metrics.tags import per_item_correctness
+from robodesc.metrics.tags import per_item_correctness, per_task_metrics
 from robodesc.models import MODELS, RobodescModel
 from robodesc.models.base import CHECKPOINT_FORMAT_KEY
 
@@ -372,6 +372,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     results |= {
         "n_episodes": len(dataset),
         "tag_counts": tag_scores["counts"],
+        "per_task": per_task_metrics(predictions, tags),
         "checkpoint": str(cfg.checkpoint),
         "dataset": cfg.dataset.name,
         "strategy": cfg.strategy,

@@ -63,6 +63,7 @@ from robodesc.evaluate import predict
 from robodesc.metrics import compute_tag_metrics
 from robodesc.models import ModelConfig, RobodescModel, make_model
 from robodesc.models.captioner import CaptionerConfig
+from robodesc.models.normalize import fit_joint_normalizers
 
 logger = logging.getLogger(__name__)
 
@@ -477,6 +478,8 @@ def train(cfg: TrainConfig) -> TrainResult:
         step = load_training_state(resume_from, model, optimizer, accelerator)
         logger.info("Resumed %s at step %d", resume_from, step)
     else:
+        if fit_joint_normalizers(model, train_set.joint_traces()):
+            logger.info("Joint statistics fitted on %d training episodes", len(train_set.index))
         torch.manual_seed(cfg.seed + 1 + rank)  # dropout masks: reproducible, different per process
     model, optimizer = accelerator.prepare(model.to(accelerator.device), optimizer)
     raw_model = accelerator.unwrap_model(model)

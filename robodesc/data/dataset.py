@@ -162,6 +162,15 @@ class CaptionDataset(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
+    def joint_traces(self) -> Tensor:
+        """(N_episodes, T, 14) every episode's joint trace as the model reads it (to fit its statistics)."""
+        return torch.stack(
+            [
+                resample_joints(self.index.joints(i), self.needs.n_joint_steps, self.joint_sampling)
+                for i in range(len(self.index))
+            ]
+        )
+
     def __getitem__(self, k: int) -> dict:
         i, sentence = self.samples[k]
         item = {

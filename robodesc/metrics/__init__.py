@@ -11,7 +11,13 @@ from robodesc.metrics.caption import (
     Rouge,
     compute_caption_metrics,
 )
-from robodesc.metrics.tags import TAG_METRIC_KEYS, TAG_METRIC_NAMES, compute_tag_metrics, per_item_correctness
+from robodesc.metrics.tags import (
+    TAG_METRIC_KEYS,
+    TAG_METRIC_NAMES,
+    compute_tag_metrics,
+    per_item_correctness,
+    per_task_metrics,
+)
 
 __all__ = [
     "METRIC_KEYS",
@@ -27,4 +33,5 @@ __all__ = [
     "compute_caption_metrics",
     "compute_tag_metrics",
     "per_item_correctness",
+    "per_task_metrics",
 ]

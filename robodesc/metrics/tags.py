@@ -52,6 +52,23 @@ def compute_tag_metrics(predictions: Sequence[str], tags: Sequence[str | dict]) 
     return tag_metrics(list(predictions), [parse_tags(t) for t in tags])
 
 
+def per_task_metrics(predictions: Sequence[str], tags: Sequence[str | dict]) -> dict[str, dict]:
+    """The tag metrics of each task's episodes on their own: ``{task: {metric: percentage or None}}``.
+
+    Shows where the errors are (e.g. quantity exists only in Pour, so a low "all" may be one task's doing).
+    """
+    groups: dict[str, tuple[list[str], list[dict]]] = {}
+    for p, t in zip(predictions, tags, strict=True):
+        t = parse_tags(t)
+        preds, group_tags = groups.setdefault(str(t.get("task", "")), ([], []))
+        preds.append(p)
+        group_tags.append(t)
+    return {
+        task: {k: v for k, v in tag_metrics(preds, group_tags).items() if k in TAG_METRIC_KEYS}
+        for task, (preds, group_tags) in sorted(groups.items())
+    }
+
+
 def per_item_correctness(predictions: Sequence[str], tags: Sequence[str | dict]) -> list[dict[str, bool]]:
     """Per prediction, which of its task's tags are right (for predictions.jsonl)."""
     return [tag_correctness(p, parse_tags(t)) for p, t in zip(predictions, tags, strict=True)]
@@ -64,4 +81,5 @@ __all__ = [
     "compute_tag_metrics",
     "parse_tags",
     "per_item_correctness",
+    "per_task_metrics",
 ]

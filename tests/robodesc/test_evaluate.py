@@ -49,6 +49,36 @@ def test_predictions_agree_with_the_all_metric(evaluated):
     assert len(rows) == 2 and all(len(r["references"]) == 5 for r in rows)
     share = 100.0 * sum(all(r["correct"].values()) for r in rows) / len(rows)
     assert share == pytest.approx(results["all"])
+    # per task: each task's "all" is the share of its own episodes right in every tag
+    for task, metrics in results["per_task"].items():
+        mine = [r for r in rows if r["tags"]["task"] == task]
+        assert metrics["all"] == pytest.approx(
+            100.0 * sum(all(r["correct"].values()) for r in mine) / len(mine)
+        )
+    assert sorted(results["per_task"]) == sorted({r["tags"]["task"] for r in rows})
+
+
+def test_per_task_metrics_separate_the_tasks():
+    from robodesc.metrics import per_task_metrics
+
+    tags = [
+        {
+            "task": "pick",
+            "action": "pick",
+            "agent": "left robot",
+            "color": "red",
+            "object": "mug",
+            "direction": "front",
+        },
+        {"task": "twist", "action": "twist", "agent": "right robot", "object": "jar lid"},
+    ]
+    preds = [
+        "the left robot took the blue mug from the front of the table",
+        "the right robot twisted the jar lid",
+    ]
+    out = per_task_metrics(preds, tags)
+    assert out["twist"]["all"] == 100.0 and out["pick"]["all"] == 0.0
+    assert out["pick"]["color"] == 0.0 and out["pick"]["direction"] == 100.0 and out["twist"]["color"] is None
 
 
 def test_markdown_table_and_figures(evaluated):

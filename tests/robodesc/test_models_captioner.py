@@ -419,3 +419,38 @@ def test_configure_optimizers_groups():
     assert ids == {id(p) for p in model.parameters()} and len(ids) == len(decay["params"]) + len(
         no_decay["params"]
     )
+
+
+# -------------------------------------------------------------------------------------- joint statistics
+def test_joint_normalizer_standardises_each_step_and_joint():
+    from robodesc.models.normalize import MIN_STD, JointNormalizer
+
+    g = torch.Generator().manual_seed(0)
+    traces = 3.0 + 0.5 * torch.randn(200, 8, 14, generator=g)
+    traces[:, :, 6] = 0.2  # a channel that never moves
+    norm = JointNormalizer(8, 14)
+    torch.testing.assert_close(norm(traces), traces)  # identity before fit
+    norm.fit(traces)
+    out = norm(traces)
+    moving = [d for d in range(14) if d != 6]
+    torch.testing.assert_close(out[..., moving].mean(0), torch.zeros(8, 13), atol=1e-5, rtol=0)
+    torch.testing.assert_close(out[..., moving].std(0, unbiased=False), torch.ones(8, 13), atol=1e-4, rtol=0)
+    assert bool(norm.fitted) and torch.all(norm.std[:, 6] == MIN_STD)  # not divided by ~0
+    with pytest.raises(ValueError, match=r"\(N >= 1, 8, 14\)"):
+        norm.fit(torch.zeros(5, 9, 14))
+
+
+@pytest.mark.parametrize("modality", ["both", "control"])
+def test_joint_statistics_travel_with_the_checkpoint(tmp_path, modality):
+    from robodesc.models.normalize import fit_joint_normalizers
+
+    config = small_config(modality=modality)
+    model = CaptionerModel(config, VOCAB).eval()
+    traces = 2.0 + torch.randn(50, config.n_joint_steps, config.joint_dim)
+    assert fit_joint_normalizers(model, traces) == 1
+    model.save_pretrained(tmp_path)
+    loaded = CaptionerModel.from_pretrained(tmp_path)
+    torch.testing.assert_close(loaded.model.joint_encoder.norm.mean, traces.mean(0))
+    batch = make_batch(config)
+    assert loaded.generate(batch) == model.generate(batch)
+    assert fit_joint_normalizers(CaptionerModel(small_config(modality="image"), VOCAB), traces) == 0

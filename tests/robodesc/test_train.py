@@ -47,6 +47,17 @@ def test_train_writes_loadable_checkpoints(tiny_config, tiny_model, tmp_path):
     assert 0.0 <= result.val["all"] <= 100.0 and math.isfinite(result.val["val_loss"])
     saved = json.loads((ckpt / TRAIN_CONFIG_FILE).read_text())
     assert saved["model"]["vocab_size"] == len(model.vocab) and saved["steps"] == 4
+    # The joint statistics are the training episodes' (fitted once, never trained).
+    from robodesc.data import EpisodeIndex
+    from robodesc.data.episodes import resample_joints
+
+    index = EpisodeIndex.load(DatasetConfig(root=str(tiny_config(tmp_path / "x").dataset.root)))
+    traces = torch.stack(
+        [resample_joints(index.joints(i), model.config.n_joint_steps) for i in range(len(index))]
+    )
+    norm = model.model.joint_encoder.norm
+    assert bool(norm.fitted)
+    torch.testing.assert_close(norm.mean, traces.mean(0))
 
 
 @pytest.mark.parametrize(

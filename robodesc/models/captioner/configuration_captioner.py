@@ -61,6 +61,11 @@ class CaptionerConfig(ModelConfig):
         beam_size: Default beam width for ``strategy="beam"`` (thesis 5).
         dropout: Dropout on the image/joint embeddings, word embeddings and decoder output. The thesis does
             not state a value; it must be > 0 for the stochastic forward pass to mean anything.
+        trace_summary: Our addition to the thesis model: ``tanh(W vec(J))``, one linear map of the whole
+            standardised trace, is appended to the joint GRU's outputs (one more step the joint attention
+            can pick) and added to the decoder's initial state. A linear probe on that vector already tells
+            the pick location, the object grasped and a partial from a full pour apart; the GRU alone had
+            not learnt them in 1,500 steps. ``preset("thesis")`` turns it off.
     """
 
     # "both" | "control" | "image"
@@ -91,6 +96,8 @@ class CaptionerConfig(ModelConfig):
     beam_size: int = 5
     # Dropout probability (also used, switched on, by the stochastic forward pass).
     dropout: float = 0.2
+    # Add a linear summary of the whole standardised trace to the joint GRU's outputs (not in the thesis).
+    trace_summary: bool = True
 
     def __post_init__(self) -> None:
         try:
@@ -213,5 +220,5 @@ class CaptionerConfig(ModelConfig):
 
 PRESETS: dict[str, dict[str, object]] = {
     "cpu": {},
-    "thesis": {"hidden": 1024, "n_joint_steps": 270},
+    "thesis": {"hidden": 1024, "n_joint_steps": 270, "trace_summary": False},
 }

@@ -3,7 +3,8 @@
 Data flow (B batch, R regions, T joint steps, H hidden, E word embedding, L tokens, V vocabulary)::
 
     regions (B, R, F) --Linear+ReLU (3.2)--> I_e (B, R, H) --W_ki (once)--> image keys (B, R, H)
-    joints (B, T, 14) --Linear+ReLU--> GRU (3.3) --> J_e (B, T, H), J_hidden (B, H)
+    joints (B, T, 14) --standardise--Linear+ReLU--> GRU (3.3) --> J_e (B, T, H), J_hidden (B, H)
+        trace_summary (ours): S = tanh(W vec(J)) (B, H); J_e <- [J_e; S] (B, T+1, H), J_hidden += S
     J_e --W_kj (once)--> joint keys (B, T, H)
     decoder, per token t:
         C_i = attn(D_hidden, image keys, I_e)       additive attention, eq. 3.4-3.5
@@ -37,6 +38,7 @@ from robodesc.models.backbones import SmallCNN
 from robodesc.models.base import RobodescModel, check_batch_keys
 from robodesc.models.captioner.configuration_captioner import Backbone, CaptionerConfig, Modality
 from robodesc.models.decoding import GenerationOutput, beam_search, greedy_search
+from robodesc.models.normalize import JointNormalizer
 
 logger = logging.getLogger(__name__)
 
@@ -164,6 +166,8 @@ class ImageEncoder(nn.Module):
 class JointEncoder(nn.Module):
     """Joint trace -> (J_e, J_hidden) = GRU(ReLU(J W_joint + b_joint)) (eq. 3.3).
 
+    J is the trace standardised with the training set's statistics (``JointNormalizer``).
+
     Args:
         config: The captioner config.
     """
@@ -171,9 +175,12 @@ class JointEncoder(nn.Module):
     def __init__(self, config: CaptionerConfig) -> None:
         super().__init__()
         self.config = config
+        self.norm = JointNormalizer(config.n_joint_steps, config.joint_dim)
         self.proj = nn.Linear(config.joint_dim, config.hidden)
         self.dropout = nn.Dropout(config.dropout)
         self.gru = nn.GRU(config.hidden, config.hidden, batch_first=True)
+        n_flat = config.n_joint_steps * config.joint_dim
+        self.summary = nn.Linear(n_flat, config.hidden) if config.trace_summary else None
 
     def forward(self, joints: Tensor) -> tuple[Tensor, Tensor]:
         """Encode (B, T, 14) joints into J_e (B, T, H) and J_hidden (B, H)."""
@@ -183,9 +190,15 @@ class JointEncoder(nn.Module):
                 f"`{BATCH_JOINTS}` must be (B, {cfg.n_joint_steps}, {cfg.joint_dim}). "
                 f"Got {tuple(joints.shape)}."
             )
-        x = self.dropout(F.relu(self.proj(joints)))  # (B, T, H)
+        z = self.norm(joints)  # (B, T, D)
+        x = self.dropout(F.relu(self.proj(z)))  # (B, T, H)
         outputs, last = self.gru(x)  # (B, T, H), (1, B, H)
-        return outputs, last.squeeze(0)  # (B, T, H), (B, H)
+        last = last.squeeze(0)  # (B, H)
+        if self.summary is not None:
+            summary = self.dropout(torch.tanh(self.summary(z.flatten(1))))  # (B, H)
+            outputs = torch.cat([outputs, summary[:, None]], dim=1)  # (B, T+1, H)
+            last = last + summary
+        return outputs, last  # (B, T(+1), H), (B, H)
 
 
 @dataclass

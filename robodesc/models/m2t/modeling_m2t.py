@@ -40,6 +40,7 @@ from robodesc.models.base import RobodescModel, check_batch_keys
 from robodesc.models.captioner.modeling_captioner import DecodeStrategy, StochasticForwardOutput
 from robodesc.models.decoding import GenerationOutput, beam_search, greedy_search
 from robodesc.models.m2t.configuration_m2t import M2TConfig
+from robodesc.models.normalize import JointNormalizer
 
 
 # ----------------------------------------------------------------------------------------------- blocks
@@ -210,6 +211,9 @@ class M2T(nn.Module):
         D = config.d_model
         # "+ctrl": joints become extra region-like tokens (thesis: linear 14 -> region feature width).
         self.joint_proj = nn.Linear(config.joint_dim, config.feature_dim) if config.uses_joints else None
+        self.joint_norm = (
+            JointNormalizer(config.n_joint_steps, config.joint_dim) if config.uses_joints else None
+        )
         self.in_proj = nn.Linear(config.feature_dim, D)
         self.in_norm = nn.LayerNorm(D)
         self.dropout = nn.Dropout(config.dropout)
@@ -237,7 +241,7 @@ class M2T(nn.Module):
                     f"`{BATCH_JOINTS}` must be (B, {cfg.n_joint_steps}, {cfg.joint_dim}). "
                     f"Got {tuple(joints.shape)}."
                 )
-            tokens = torch.cat([regions, self.joint_proj(joints)], dim=1)  # (B, R+T, F)
+            tokens = torch.cat([regions, self.joint_proj(self.joint_norm(joints))], dim=1)  # (B, R+T, F)
             real = torch.cat([real, real.new_ones(joints.shape[:2])], dim=1)  # (B, N)
         x = self.in_norm(self.dropout(F.relu(self.in_proj(tokens))))  # (B, N, D)
         B = x.shape[0]
