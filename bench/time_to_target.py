@@ -27,9 +27,7 @@ def checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
     folder = run_dir / "checkpoints"
     if not folder.is_dir():
         raise SystemExit(f"{run_dir} is not a robodesc.train output folder: no checkpoints/ inside.")
-    found = [
-        (int(p.name), p) for p in folder.iterdir() if p.name.isdigit() and (p / WEIGHTS_FILE).is_file()
-    ]
+    found = [(int(p.name), p) for p in folder.iterdir() if p.name.isdigit() and (p / WEIGHTS_FILE).is_file()]
     if not found:
         raise SystemExit(f"{folder} holds no saved checkpoint.")
     return sorted(found)
