@@ -311,6 +311,10 @@ def _cell(ours: float | None, thesis: float | None) -> str:
     return a if thesis is None else f"{a} ({thesis:.2f})"
 
 
+def _number(value: float | None) -> str:
+    return "–" if value is None else f"{value:.2f}"
+
+
 def _checks(row: dict) -> str:
     return f"{'✓' if row['ctrl'] else ''} | {'✓' if row['img'] else ''}"
 
@@ -342,6 +346,13 @@ def comparison_markdown(table: dict) -> str:
         ]
         for key, row in table["rows"].items():
             vals = " | ".join(f"{row['caption'][k]:.4f}" for k in caption)
+            lines.append(f"| {list(ROWS).index(key) + 1} | {row['label']} | {_checks(row)} | {vals} |")
+    tasks = sorted({t for r in table["rows"].values() for t in r.get("per_task", {})})
+    if tasks:
+        lines += ["", "All (%) per task: where the errors are", ""]
+        lines += ["| # | Model | Ctrl. | Img. | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 4) + "|"]
+        for key, row in table["rows"].items():
+            vals = " | ".join(_number(row.get("per_task", {}).get(t)) for t in tasks)
             lines.append(f"| {list(ROWS).index(key) + 1} | {row['label']} | {_checks(row)} | {vals} |")
     best = table["best"]
     lines += ["", f"Best row: {best} (All {table['rows'][best]['ours']['all']:.2f}).", ""]
@@ -465,6 +476,7 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
             "thesis": THESIS_TABLE_4_2[key],
             "caption": caption_scores(results),
             "checkpoint": results["checkpoint"],
+            "per_task": {t: m.get("all") for t, m in results.get("per_task", {}).items()},
             "results": str(out / "rows" / key / "eval" / "results.json"),
         }
     table = {
@@ -543,10 +555,39 @@ class ReadmeConfig:
 
     Attributes:
         output_dir: Study folder holding ``comparison.json`` and/or ``generalization.json``.
+        readme: A Markdown file whose block between ``README_START`` and ``README_END`` is replaced by the
+            section (nothing else in the file changes); None only writes ``results_section.md``.
+        note: Text put under the generated tables inside the block (e.g. how the data was made).
     """
 
     # Study folder
     output_dir: str = "outputs/study"
+    # README to update between the results markers (optional)
+    readme: str | None = None
+    # Text under the tables, inside the generated block
+    note: str = ""
+
+
+README_START = "<!-- results:start (generated: python -m robodesc.study readme) -->"
+README_END = "<!-- results:end -->"
+
+
+def insert_section(readme: str | Path, section: str) -> None:
+    """Replace the block between the results markers of ``readme`` with ``section``.
+
+    Raises:
+        FileNotFoundError: If ``readme`` does not exist.
+        ValueError: If it lacks the markers (the message shows them), so nothing is written.
+    """
+    path = Path(readme)
+    if not path.is_file():
+        raise FileNotFoundError(f"README {path} does not exist.")
+    text = path.read_text(encoding="utf-8")
+    start, end = text.find(README_START), text.find(README_END)
+    if start < 0 or end < start:
+        raise ValueError(f"{path} has no results block: put {README_START!r} and {README_END!r} lines in it.")
+    block = f"{README_START}\n{section.strip()}\n{README_END}"
+    path.write_text(text[:start] + block + text[end + len(README_END) :], encoding="utf-8")
 
 
 def results_section(output_dir: str | Path) -> str:
@@ -581,7 +622,11 @@ def results_section(output_dir: str | Path) -> str:
 def write_results_section(cfg: ReadmeConfig) -> str:
     """Write ``results_section.md`` into the study folder and return its text."""
     text = results_section(cfg.output_dir)
+    if cfg.note.strip():
+        text = f"{text.rstrip()}\n\n{cfg.note.strip()}\n"
     (Path(cfg.output_dir) / "results_section.md").write_text(text, encoding="utf-8")
+    if cfg.readme is not None:
+        insert_section(cfg.readme, text)
     return text
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shlex
 from pathlib import Path
 
@@ -12,6 +13,8 @@ import torch
 
 from robodesc.metrics import TAG_METRIC_KEYS
 from robodesc.study import (
+    README_END,
+    README_START,
     ROWS,
     THESIS_TABLE_4_2,
     THESIS_TABLE_4_3,
@@ -70,8 +73,8 @@ def test_comparison_trains_five_rows_and_tabulates_them(comparison):
     assert list(table["rows"]) == list(ROWS) and table["scale"]["size"] == "tiny"
     md = (comparison / "comparison.md").read_text()
     lines = [
-        line for line in md.splitlines() if line.startswith("| ") and "(" in line and "Model" not in line
-    ]
+        line for line in md.splitlines() if line.startswith("| ") and re.search(r"\d \(\d", line)
+    ]  # the rows of Table 4.2 (cells "ours (thesis)")
     assert len(lines) == 5
     for n, (key, row) in enumerate(table["rows"].items(), start=1):
         results = _row_results(comparison, key)
@@ -155,6 +158,23 @@ def test_generalization_evaluates_the_best_row_on_given_sets(comparison, recorde
         and "python -m robodesc.study generalization " in section
     )
     assert "Scale: model size `tiny`, 2 steps of 4 samples" in section
+    # per-task "all" of every row, from its results.json
+    comparison_table = json.loads((comparison / "comparison.json").read_text())
+    assert "All (%) per task" in section and "| # | Model | Ctrl. | Img. | exchange | pick |" in section
+    for row in comparison_table["rows"].values():
+        results = json.loads(Path(row["results"]).read_text())
+        assert row["per_task"] == {t: m["all"] for t, m in results["per_task"].items()}
+
+    # --readme: only the block between the markers changes
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Title\n\nbefore\n\n{README_START}\nold\n{README_END}\n\nafter\n")
+    assert main(["readme", f"--output_dir={tmp_path}", f"--readme={readme}", "--note=Made here."]) == 0
+    text = readme.read_text()
+    assert text.startswith("# Title\n\nbefore\n\n" + README_START + "\n## Results")
+    assert text.endswith("Made here.\n" + README_END + "\n\nafter\n") and "old" not in text
+    readme.write_text("# no markers\n")
+    assert main(["readme", f"--output_dir={tmp_path}", f"--readme={readme}"]) == 2
+    assert readme.read_text() == "# no markers\n"
 
 
 def test_caption_metric_table_when_present():
