@@ -112,7 +112,8 @@ class Description:
 
     def format(self) -> str:
         """Human-readable: the sentence, then one ``word  confidence ± std`` line per token."""
-        lines = [self.sentence, ""]
+        # An undertrained model may stop at once; say so rather than print an empty line.
+        lines = [self.sentence or "(no words: the model ended the sentence at once)", ""]
         lines += [
             f"  {w:<14s} {c:.3f} ± {s:.3f}"
             for w, c, s in zip(self.words, self.confidence, self.std, strict=True)

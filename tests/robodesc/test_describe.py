@@ -63,6 +63,14 @@ def test_cli_prints_the_sentence(trained_checkpoint, recorded, capsys):
     assert printed.splitlines()[0] and "reference:" in printed
 
 
+def test_an_empty_sentence_is_said_not_left_blank():
+    from robodesc.describe import Description
+
+    text = Description(sentence="", words=["<eos>"], confidence=[0.9], std=[0.01]).format()
+    assert text.splitlines()[0] == "(no words: the model ended the sentence at once)"
+    assert "<eos>" in text and "reference:" not in text
+
+
 def test_bad_inputs_are_named(trained_checkpoint, recorded, tmp_path, caplog):
     with pytest.raises(ValueError, match="either a dataset episode"):
         DescribeConfig(checkpoint=str(trained_checkpoint))
