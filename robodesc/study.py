@@ -557,15 +557,16 @@ class ReadmeConfig:
         output_dir: Study folder holding ``comparison.json`` and/or ``generalization.json``.
         readme: A Markdown file whose block between ``README_START`` and ``README_END`` is replaced by the
             section (nothing else in the file changes); None only writes ``results_section.md``.
-        note: Text put under the generated tables inside the block (e.g. how the data was made).
+        note_file: A Markdown file whose text goes under the generated tables, inside the block (e.g. how
+            the data was made and how to read the numbers).
     """
 
     # Study folder
     output_dir: str = "outputs/study"
     # README to update between the results markers (optional)
     readme: str | None = None
-    # Text under the tables, inside the generated block
-    note: str = ""
+    # Markdown file with text for under the tables, inside the generated block
+    note_file: str | None = None
 
 
 README_START = "<!-- results:start (generated: python -m robodesc.study readme) -->"
@@ -622,8 +623,11 @@ def results_section(output_dir: str | Path) -> str:
 def write_results_section(cfg: ReadmeConfig) -> str:
     """Write ``results_section.md`` into the study folder and return its text."""
     text = results_section(cfg.output_dir)
-    if cfg.note.strip():
-        text = f"{text.rstrip()}\n\n{cfg.note.strip()}\n"
+    if cfg.note_file is not None:
+        note = Path(cfg.note_file)
+        if not note.is_file():
+            raise FileNotFoundError(f"Note file {note} does not exist.")
+        text = f"{text.rstrip()}\n\n{note.read_text(encoding='utf-8').strip()}\n"
     (Path(cfg.output_dir) / "results_section.md").write_text(text, encoding="utf-8")
     if cfg.readme is not None:
         insert_section(cfg.readme, text)

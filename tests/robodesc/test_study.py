@@ -168,10 +168,12 @@ def test_generalization_evaluates_the_best_row_on_given_sets(comparison, recorde
     # --readme: only the block between the markers changes
     readme = tmp_path / "README.md"
     readme.write_text(f"# Title\n\nbefore\n\n{README_START}\nold\n{README_END}\n\nafter\n")
-    assert main(["readme", f"--output_dir={tmp_path}", f"--readme={readme}", "--note=Made here."]) == 0
+    note = tmp_path / "note.md"
+    note.write_text("Made here:\n\n- on one machine.\n")
+    assert main(["readme", f"--output_dir={tmp_path}", f"--readme={readme}", f"--note_file={note}"]) == 0
     text = readme.read_text()
     assert text.startswith("# Title\n\nbefore\n\n" + README_START + "\n## Results")
-    assert text.endswith("Made here.\n" + README_END + "\n\nafter\n") and "old" not in text
+    assert text.endswith("- on one machine.\n" + README_END + "\n\nafter\n") and "old" not in text
     readme.write_text("# no markers\n")
     assert main(["readme", f"--output_dir={tmp_path}", f"--readme={readme}"]) == 2
     assert readme.read_text() == "# no markers\n"
