@@ -3,10 +3,11 @@
     python bench/experts.py --tasks pick,exchange --episodes 200
     python bench/experts.py --condition motion_variation --episodes 20   # a generalization condition
 
-Prints one JSON line per task (episodes, successes, rate, per-object rates, failure reasons, seconds per
-episode of physics) and, last, `min_success_rate=<x>` over tasks and objects. Seeds are the recorder's
-train slots 0..N-1 of each task (a failure is reported, never retried here). With `--condition`, the
-episodes are those the recorder makes under it (its perturbations, its (task, object) pairs).
+Prints one JSON line per task (episodes, successes, rate, per-object rates and counts, failure reasons,
+each failed episode's seed, object and reason, seconds per episode of physics) and, last,
+`min_success_rate=<x>` over tasks and objects. Seeds are the recorder's train slots 0..N-1 of each task
+(a failure is reported, never retried here). With `--condition`, the episodes are those the recorder
+makes under it (its perturbations, its (task, object) pairs).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def main() -> None:
     choices = None if args.condition is None else condition_choices(condition, Choices())
     tasks = [t.value for t in condition_tasks(condition, [Task(t) for t in args.tasks.split(",")])]
     for task in tasks:
-        ok, n, per_obj, reasons = 0, 0, defaultdict(Counter), Counter()
+        ok, n, per_obj, reasons, failed = 0, 0, defaultdict(Counter), Counter(), []
         t0 = time.perf_counter()
         for k in range(args.episodes):
             seed = args.seed + k
@@ -62,6 +63,7 @@ def main() -> None:
             per_obj[obj]["ok"] += int(ep.success)
             if not ep.success:
                 reasons[ep.reason.split(":")[0][:60]] += 1
+                failed.append({"seed": seed, "object": obj, "reason": ep.reason[:160]})
         obj_rates = {o: c["ok"] / c["n"] for o, c in sorted(per_obj.items())}
         line = {
             "task": task,
@@ -70,7 +72,9 @@ def main() -> None:
             "successes": ok,
             "success_rate": ok / n,
             "per_object": obj_rates,
+            "per_object_counts": {o: f"{c['ok']}/{c['n']}" for o, c in sorted(per_obj.items())},
             "failures": dict(reasons),
+            "failed_episodes": failed,  # rerun one with run_episode(world, task, seed)
             "s_per_episode": (time.perf_counter() - t0) / n,
         }
         print(json.dumps(line), flush=True)
