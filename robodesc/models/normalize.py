@@ -2,9 +2,10 @@
 
 Raw joint angles are a poor input: the trajectories of different episodes differ by a few hundredths of a
 radian around a large shared motion (every pick lifts the same way), and the gripper channels are on
-another scale. A linear probe on raw resampled traces cannot separate a partial from a full pour; after
-standardising each (step, joint) entry by the training set's mean and standard deviation it separates
-them, and the pick location, perfectly. The captioner and M2T both read the trace through this module.
+another scale. A linear probe on raw resampled traces tells the grasped object in 45% of the test picks;
+after standardising each (step, joint) entry by the training set's mean and standard deviation, in 97.5%
+(``bench/joint_probe.py``, which also shows pick location 85 -> 100% and pour quantity at 100% either way).
+The captioner and M2T both read the trace through this module.
 
 The statistics are buffers, so ``save_pretrained``/``from_pretrained`` carry them in ``model.safetensors``
 (the way lerobot's policies carry their normalisation stats).
@@ -32,7 +33,6 @@ class JointNormalizer(nn.Module):
         super().__init__()
         self.register_buffer("mean", torch.zeros(n_steps, joint_dim))
         self.register_buffer("std", torch.ones(n_steps, joint_dim))
-        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
 
     @torch.no_grad()
     def fit(self, traces: Tensor) -> None:
@@ -53,7 +53,6 @@ class JointNormalizer(nn.Module):
         self.mean.copy_(traces.mean(0))
         std = traces.std(0, unbiased=False) if traces.shape[0] > 1 else torch.ones_like(self.std)
         self.std.copy_(std.clamp_min(MIN_STD))
-        self.fitted.fill_(True)
 
     def forward(self, joints: Tensor) -> Tensor:
         """(B, T, D) raw joints -> (B, T, D) standardised joints (identity before ``fit``)."""

@@ -435,7 +435,7 @@ def test_joint_normalizer_standardises_each_step_and_joint():
     moving = [d for d in range(14) if d != 6]
     torch.testing.assert_close(out[..., moving].mean(0), torch.zeros(8, 13), atol=1e-5, rtol=0)
     torch.testing.assert_close(out[..., moving].std(0, unbiased=False), torch.ones(8, 13), atol=1e-4, rtol=0)
-    assert bool(norm.fitted) and torch.all(norm.std[:, 6] == MIN_STD)  # not divided by ~0
+    assert torch.all(norm.std[:, 6] == MIN_STD)  # not divided by ~0
     with pytest.raises(ValueError, match=r"\(N >= 1, 8, 14\)"):
         norm.fit(torch.zeros(5, 9, 14))
 

@@ -56,7 +56,6 @@ def test_train_writes_loadable_checkpoints(tiny_config, tiny_model, tmp_path):
         [resample_joints(index.joints(i), model.config.n_joint_steps) for i in range(len(index))]
     )
     norm = model.model.joint_encoder.norm
-    assert bool(norm.fitted)
     torch.testing.assert_close(norm.mean, traces.mean(0))
 
 

@@ -1,0 +1,79 @@
+"""What the joint trace alone tells: a linear probe per (task, tag) on the standardised trace.
+
+    python bench/joint_probe.py --train TRAIN_ROOT --test TEST_ROOT [--steps 64]
+
+For each (task, tag) pair below, a softmax regression on the whole trace (resampled to `--steps`, then
+standardised per (step, joint) with the training set's statistics, as the captioner reads it) is fitted on
+the training episodes and scored on the test episodes; once more on the raw trace for comparison. Prints
+one line per pair with both test accuracies. This is where the README's probe numbers come from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+PAIRS = (("pick", "direction"), ("pick", "object"), ("pour", "direction"), ("pour", "quantity"))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--train", required=True, help="training dataset root")
+    p.add_argument("--test", required=True, help="test dataset root")
+    p.add_argument("--steps", type=int, default=64, help="trace length after resampling")
+    p.add_argument("--iters", type=int, default=300, help="full-batch Adam steps")
+    args = p.parse_args()
+
+    import torch
+    import torch.nn.functional as F  # noqa: N812
+
+    from robodesc.data.episodes import DatasetConfig, EpisodeIndex, resample_joints
+    from robodesc.models.normalize import JointNormalizer
+
+    torch.manual_seed(0)
+    indexes = {
+        name: EpisodeIndex.load(DatasetConfig(root=root))
+        for name, root in (("train", args.train), ("test", args.test))
+    }
+
+    def data(index: EpisodeIndex, task: str, key: str) -> tuple[torch.Tensor, list[str]]:
+        rows = [(i, json.loads(t)) for i, t in enumerate(index.tags)]
+        rows = [(i, t) for i, t in rows if t["task"] == task]
+        traces = torch.stack([resample_joints(index.joints(i), args.steps) for i, _ in rows])
+        return traces, [t[key] for _, t in rows]
+
+    for task, key in PAIRS:
+        x_tr, y_tr = data(indexes["train"], task, key)
+        x_te, y_te = data(indexes["test"], task, key)
+        classes = sorted(set(y_tr))
+        t_tr = torch.tensor([classes.index(v) for v in y_tr])
+        t_te = torch.tensor([classes.index(v) if v in classes else -1 for v in y_te])
+        norm = JointNormalizer(args.steps, x_tr.shape[-1])
+        norm.fit(x_tr)
+        accs = {}
+        for name, f in (("standardised", norm), ("raw", lambda x: x)):
+            a, b = f(x_tr).flatten(1), f(x_te).flatten(1)
+            w = torch.zeros(a.shape[1], len(classes), requires_grad=True)
+            bias = torch.zeros(len(classes), requires_grad=True)
+            opt = torch.optim.Adam([w, bias], lr=1e-2)
+            for _ in range(args.iters):
+                loss = F.cross_entropy(a @ w + bias, t_tr) + 1e-3 * (w**2).sum()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+            accs[name] = ((b @ w + bias).argmax(1) == t_te).float().mean().item()
+        print(
+            f"{task:5s} {key:10s} classes={len(classes):2d} train={len(y_tr):4d} test={len(y_te):3d} "
+            f"standardised={accs['standardised']:.3f} raw={accs['raw']:.3f}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
