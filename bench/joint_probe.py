@@ -1,11 +1,17 @@
 """What the joint trace alone tells: a linear probe per (task, tag) on the standardised trace.
 
-    python bench/joint_probe.py --train TRAIN_ROOT --test TEST_ROOT [--steps 64]
+    python bench/joint_probe.py --train TRAIN_ROOT --test TEST_ROOT [--steps 64] [--gru]
 
 For each (task, tag) pair below, a softmax regression on the whole trace (resampled to `--steps`, then
 standardised per (step, joint) with the training set's statistics, as the captioner reads it) is fitted on
 the training episodes and scored on the test episodes; once more on the raw trace for comparison. Prints
 one line per pair with both test accuracies. This is where the README's probe numbers come from.
+
+With `--gru`, two small recurrent readers of the standardised trace are trained per pair as the
+captioner's joint encoder is (ReLU(Linear) -> GRU of width 256, minibatches of 6 for 1,200 Adam steps at
+1e-3, about as many samples of one task as the captioner sees in 1,800 steps): one classifies from the
+GRU's last state (what the thesis decoder starts from), one from the max over time of its outputs
+(``--model.joint_max_pool``). Slow: ~80 s per reader and pair.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ def main() -> None:
     p.add_argument("--test", required=True, help="test dataset root")
     p.add_argument("--steps", type=int, default=64, help="trace length after resampling")
     p.add_argument("--iters", type=int, default=300, help="full-batch Adam steps")
+    p.add_argument("--gru", action="store_true", help="also train GRU readers (last state vs max-pool)")
     args = p.parse_args()
 
     import torch
@@ -68,11 +75,44 @@ def main() -> None:
                 loss.backward()
                 opt.step()
             accs[name] = ((b @ w + bias).argmax(1) == t_te).float().mean().item()
+        if args.gru:
+            for readout in ("last", "max"):
+                accs[f"gru_{readout}"] = gru_probe(norm(x_tr), t_tr, norm(x_te), t_te, len(classes), readout)
+        extra = "".join(f" {k}={v:.3f}" for k, v in accs.items() if k.startswith("gru_"))
         print(
             f"{task:5s} {key:10s} classes={len(classes):2d} train={len(y_tr):4d} test={len(y_te):3d} "
-            f"standardised={accs['standardised']:.3f} raw={accs['raw']:.3f}",
+            f"standardised={accs['standardised']:.3f} raw={accs['raw']:.3f}{extra}",
             flush=True,
         )
+
+
+def gru_probe(z_tr, t_tr, z_te, t_te, n_classes: int, readout: str, steps: int = 1200) -> float:
+    """Test accuracy of ReLU(Linear) -> GRU -> (last state | max over time) -> Linear, minibatch Adam."""
+    import torch
+    import torch.nn.functional as F  # noqa: N812
+    from torch import nn
+
+    torch.manual_seed(0)
+    width = 256
+    proj, gru = nn.Linear(z_tr.shape[-1], width), nn.GRU(width, width, batch_first=True)
+    out = nn.Linear(width, n_classes)
+    params = [*proj.parameters(), *gru.parameters(), *out.parameters()]
+    drop = nn.Dropout(0.2)
+
+    def logits(z):
+        states, last = gru(drop(F.relu(proj(z))))
+        return out(last[0] if readout == "last" else states.max(dim=1).values)
+
+    opt = torch.optim.Adam(params, lr=1e-3)
+    for _ in range(steps):
+        b = torch.randint(0, len(z_tr), (6,))
+        loss = F.cross_entropy(logits(z_tr[b]), t_tr[b])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    drop.eval()
+    with torch.no_grad():
+        return (logits(z_te).argmax(1) == t_te).float().mean().item()
 
 
 if __name__ == "__main__":

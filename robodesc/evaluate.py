@@ -47,6 +47,7 @@ from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS, TAG_METRIC_NAMES, com
 from robodesc.metrics.tags import per_item_correctness, per_task_metrics
 from robodesc.models import MODELS, RobodescModel
 from robodesc.models.base import CHECKPOINT_FORMAT_KEY
+from robodesc.models.tag_head import head_accuracy
 
 logger = logging.getLogger(__name__)
 
@@ -243,6 +244,19 @@ def predict(
     return out
 
 
+@torch.no_grad()
+def tag_head_accuracy(model: RobodescModel, dataset: CaptionDataset, batch_size: int = 64) -> dict | None:
+    """Per tag key, percent of episodes the model's tag heads name right (None without tag heads)."""
+    if not getattr(model.config, "uses_tag_head", False):
+        return None
+    model.eval()
+    device = next(model.parameters()).device
+    predicted: list[dict[str, str]] = []
+    for batch in DataLoader(dataset, batch_size=batch_size, collate_fn=collate):
+        predicted += model.predict_tags(to_device(batch, device))
+    return head_accuracy(predicted, [dataset.index.tags[i] for i, _ in dataset.samples])
+
+
 def example_positions(dataset: CaptionDataset, n: int) -> list[int]:
     """Up to ``n`` item positions for figures: the first episode of each task, then the next ones."""
     first_of_task: dict[str, int] = {}
@@ -373,6 +387,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         "n_episodes": len(dataset),
         "tag_counts": tag_scores["counts"],
         "per_task": per_task_metrics(predictions, tags),
+        # The tag heads' own answers (models with tag heads only): what the decoder could have said.
+        "tag_head": tag_head_accuracy(model, dataset, cfg.batch_size),
         "checkpoint": str(cfg.checkpoint),
         "dataset": cfg.dataset.name,
         "strategy": cfg.strategy,

@@ -41,11 +41,18 @@ from pathlib import Path
 
 import draccus
 import torch
-from safetensors.torch import load_file, save_file
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE
+from robodesc.checkpoints import (
+    check_resumable,
+    checkpoint_dir,
+    config_to_dict,
+    load_training_state,
+    prepare_run,
+    save_checkpoint,
+)
+from robodesc.constants import TRAIN_CONFIG_FILE
 from robodesc.data import (
     CaptionChoice,
     CaptionDataset,
@@ -64,26 +71,9 @@ from robodesc.metrics import compute_tag_metrics
 from robodesc.models import ModelConfig, RobodescModel, make_model
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.normalize import fit_joint_normalizers
+from robodesc.models.tag_head import tag_classes_of
 
 logger = logging.getLogger(__name__)
-
-CHECKPOINTS_DIR = "checkpoints"
-LAST_LINK = "last"
-TRAINING_STATE_DIR = "training_state"
-# Fields that may differ between a run and its resumption without changing the result.
-RESUME_FREE_FIELDS = frozenset(
-    (
-        "steps",
-        "epochs",
-        "resume",
-        "progress",
-        "num_threads",
-        "num_workers",
-        "log_every",
-        "save_every",
-        "device",
-    )
-)
 
 
 @dataclass
@@ -230,11 +220,6 @@ class TrainResult:
 
 
 # -------------------------------------------------------------------------------------------- helpers
-def config_to_dict(cfg: TrainConfig) -> dict:
-    """JSON-able form of a config (draccus encoding: what ``--config_path`` reads back)."""
-    return json.loads(json.dumps(draccus.encode(cfg)))
-
-
 def get_lr(step: int, cfg: TrainConfig, total_steps: int) -> float:
     """Learning rate of (0-based) ``step``: linear warm-up, then constant or cosine decay to ``min_lr``."""
     if step < cfg.warmup_steps:
@@ -304,108 +289,6 @@ def split_indices(cfg: TrainConfig) -> tuple[EpisodeIndex, EpisodeIndex | None]:
     return train_index, val_index
 
 
-def checkpoint_dir(output_dir: str | Path, step: int) -> Path:
-    """Folder of the checkpoint at ``step``."""
-    return Path(output_dir) / CHECKPOINTS_DIR / f"{step:06d}"
-
-
-def save_checkpoint(
-    folder: Path, model: RobodescModel, optimizer, step: int, cfg: TrainConfig, accelerator
-) -> None:
-    """Write model + config + vocabulary + train config, and the training state (optimizer, RNG, step).
-
-    Every process writes its own RNG state; the main process writes the rest and moves the ``last`` link.
-    """
-    state_dir = folder / TRAINING_STATE_DIR
-    if accelerator.is_main_process:
-        model.save_pretrained(folder)
-        (folder / TRAIN_CONFIG_FILE).write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
-        state_dir.mkdir(parents=True, exist_ok=True)
-        sd = optimizer.state_dict()
-        tensors = {f"{pid}.{k}": v.contiguous() for pid, s in sd["state"].items() for k, v in s.items()}
-        save_file(tensors, state_dir / "optimizer.safetensors")
-        (state_dir / "optimizer_param_groups.json").write_text(json.dumps(sd["param_groups"], indent=1))
-        (state_dir / "training_step.json").write_text(json.dumps({"step": step}) + "\n")
-    accelerator.wait_for_everyone()
-    rng = {"torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        rng["cuda"] = torch.cuda.get_rng_state()
-    save_file(rng, state_dir / f"rng_state_{accelerator.process_index}.safetensors")
-    accelerator.wait_for_everyone()
-    if accelerator.is_main_process:
-        link = folder.parent / LAST_LINK
-        tmp = folder.parent / f".{LAST_LINK}.tmp"
-        tmp.unlink(missing_ok=True)
-        tmp.symlink_to(folder.name)
-        tmp.replace(link)
-        logger.info("Saved checkpoint %s", folder)
-
-
-def load_training_state(folder: Path, model: RobodescModel, optimizer, accelerator) -> int:
-    """Restore weights, optimizer, this process' RNG state from a checkpoint; return its step."""
-    from safetensors.torch import load_model
-
-    state_dir = folder / TRAINING_STATE_DIR
-    rng_file = state_dir / f"rng_state_{accelerator.process_index}.safetensors"
-    if not rng_file.is_file():
-        raise FileNotFoundError(
-            f"{folder} has no training state for process {accelerator.process_index} ({rng_file})."
-        )
-    load_model(model, folder / "model.safetensors", strict=True)
-    groups = json.loads((state_dir / "optimizer_param_groups.json").read_text())
-    state: dict[int, dict] = {}
-    for key, value in load_file(state_dir / "optimizer.safetensors").items():
-        pid, name = key.split(".", 1)
-        state.setdefault(int(pid), {})[name] = value
-    optimizer.load_state_dict({"state": state, "param_groups": groups})
-    rng = load_file(rng_file)
-    torch.set_rng_state(rng["torch"])
-    if "cuda" in rng and torch.cuda.is_available():
-        torch.cuda.set_rng_state(rng["cuda"])
-    return int(json.loads((state_dir / "training_step.json").read_text())["step"])
-
-
-def check_resumable(folder: Path, cfg: TrainConfig, vocab: Vocabulary) -> None:
-    """Refuse to resume a checkpoint whose model or vocabulary differs; warn on other changed settings."""
-    saved = Vocabulary.load(folder / TOKENIZER_FILE)
-    if saved != vocab:
-        new = sorted(set(vocab.words) - set(saved.words))[:10]
-        raise ValueError(
-            f"Vocabulary mismatch: {folder / TOKENIZER_FILE} ({len(saved)} tokens) differs from the "
-            f"vocabulary of dataset {cfg.dataset.name} ({len(vocab)} tokens; new words {new}). "
-            "Resume on the same dataset."
-        )
-    saved_model = json.loads((folder / CONFIG_FILE).read_text())
-    mine = config_to_dict(cfg)
-    diff = {k: (saved_model.get(k), v) for k, v in mine["model"].items() if saved_model.get(k) != v}
-    if diff:
-        raise ValueError(f"Cannot resume {folder}: model config differs (saved, now): {diff}.")
-    old = json.loads((folder / TRAIN_CONFIG_FILE).read_text())
-    changed = sorted(k for k in mine if k not in RESUME_FREE_FIELDS and old.get(k) != mine[k])
-    if changed:
-        logger.warning(
-            "Resuming %s with changed settings %s: the result will differ from one run.", folder, changed
-        )
-
-
-def prepare_run(cfg: TrainConfig) -> Path | None:
-    """Check the output folder; return the checkpoint to resume, if any."""
-    ckpts = Path(cfg.output_dir) / CHECKPOINTS_DIR
-    if cfg.resume:
-        last = ckpts / LAST_LINK
-        if not (last / CONFIG_FILE).is_file():
-            raise FileNotFoundError(
-                f"--resume=true but {cfg.output_dir} has no checkpoint ({last} is missing)."
-            )
-        return last.resolve()
-    if ckpts.exists() and any(ckpts.iterdir()):
-        raise FileExistsError(
-            f"--output_dir={cfg.output_dir} already holds checkpoints; pass --resume=true to continue it "
-            "or choose another --output_dir."
-        )
-    return None
-
-
 def make_accelerator(cfg: TrainConfig):
     """An ``accelerate.Accelerator`` for this run (single process unless started by ``accelerate launch``)."""
     from accelerate import Accelerator
@@ -435,6 +318,14 @@ def build_data(cfg: TrainConfig, progress: bool) -> tuple[CaptionDataset, Captio
             val_index, needs, vocab, joint_sampling=cfg.joint_sampling, per_episode=True, progress=progress
         )
     return train_set, val_set, vocab
+
+
+def model_config_for_data(config: ModelConfig, vocab: Vocabulary, train_set: CaptionDataset) -> ModelConfig:
+    """The model config with what the training data decides: vocabulary size and tag classes (tag heads)."""
+    fields = {"vocab_size": len(vocab)}
+    if getattr(config, "tag_head", False) and config.tag_classes is None:
+        fields["tag_classes"] = tag_classes_of(train_set.index.tags)
+    return dataclasses.replace(config, **fields)
 
 
 def log_start(
@@ -468,7 +359,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     resume_from = prepare_run(cfg)
     with accelerator.main_process_first():  # the main process builds the feature caches, the others read them
         train_set, val_set, vocab = build_data(cfg, progress=is_main and cfg.progress)
-    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, vocab_size=len(vocab)))
+    cfg = dataclasses.replace(cfg, model=model_config_for_data(cfg.model, vocab, train_set))
     torch.manual_seed(cfg.seed)
     model = make_model(cfg.model, vocab)
     optimizer = model.configure_optimizers(lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -519,15 +410,11 @@ def train(cfg: TrainConfig) -> TrainResult:
                 rate = (step - start_step) * cfg.batch_size * world / (time.perf_counter() - t0)
                 bar.set_postfix(loss=f"{last_loss:.3f}", lr=f"{lr:.1e}")
                 if is_main:
+                    tag_acc = f" tag_acc {metrics['tag_acc']:.3f}" if "tag_acc" in metrics else ""
                     logger.info(
-                        "step %d/%d loss %.4f token_acc %.3f lr %.2e grad_norm %.2f %.1f samples/s",
-                        step,
-                        total,
-                        last_loss,
-                        metrics["token_acc"],
-                        lr,
-                        metrics["grad_norm"],
-                        rate,
+                        "step %d/%d loss %.4f token_acc %.3f%s lr %.2e grad_norm %.2f %.1f samples/s",
+                        *(step, total, last_loss, metrics["token_acc"], tag_acc),
+                        *(lr, metrics["grad_norm"], rate),
                     )
             if val_set is not None and cfg.eval_every and (step % cfg.eval_every == 0 or step == total):
                 if is_main:

@@ -41,6 +41,11 @@ def test_results_json_has_tag_and_caption_metrics(evaluated):
     for key in METRIC_KEYS:
         assert isinstance(on_disk[key], float) and on_disk[key] >= 0.0
     assert on_disk["n_episodes"] == 2 and on_disk["beam_size"] == 5
+    # The trained default has tag heads (classes from the training tags); their own accuracy is reported.
+    model, _ = load_checkpoint(results["checkpoint"])
+    assert on_disk["tag_head"] is not None and set(on_disk["tag_head"]) <= set(model.config.tag_classes)
+    assert {"action", "agent"} <= set(on_disk["tag_head"])
+    assert all(0.0 <= v <= 100.0 for v in on_disk["tag_head"].values())
 
 
 def test_predictions_agree_with_the_all_metric(evaluated):

@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
+from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TAGS, BATCH_TOKENS
 from robodesc.models.base import ModelConfig
 
 
@@ -66,6 +66,17 @@ class CaptionerConfig(ModelConfig):
             can pick) and added to the decoder's initial state. A linear probe on that vector already tells
             the pick location, the object grasped and a partial from a full pour apart; the GRU alone had
             not learnt them in 1,500 steps. ``preset("thesis")`` turns it off.
+        joint_max_pool: Our addition: the element-wise max over time of the joint GRU's outputs is appended
+            to them (one more step for the joint attention) and added to the decoder's initial state. The
+            GRU's last state forgets what happened mid-trace: a classifier on it stays at chance on Pour's
+            partial vs full, one on the max-pooled outputs reaches 100% on the test split
+            (``bench/joint_probe.py --gru``). ``preset("thesis")`` turns it off.
+        tag_head: Our addition: auxiliary heads name every tag (agent, object, quantity, ...) from the
+            encoder memory, with their own loss, and the decoder attends to their soft predictions
+            (``robodesc.models.tag_head``). Active once ``tag_classes`` is set (``robodesc.train`` sets it
+            from the training tags). ``preset("thesis")`` turns it off.
+        tag_loss_weight: Weight of the tag heads' loss beside the caption loss.
+        tag_classes: ``{tag key: values}`` of the training set, filled in by ``robodesc.train``.
     """
 
     # "both" | "control" | "image"
@@ -98,6 +109,14 @@ class CaptionerConfig(ModelConfig):
     dropout: float = 0.2
     # Add a linear summary of the whole standardised trace to the joint GRU's outputs (not in the thesis).
     trace_summary: bool = True
+    # Append the max over time of the joint GRU's outputs to them (not in the thesis).
+    joint_max_pool: bool = True
+    # Auxiliary tag heads whose predictions the decoder attends to (not in the thesis).
+    tag_head: bool = True
+    # Weight of the tag loss beside the caption loss.
+    tag_loss_weight: float = 1.0
+    # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
+    tag_classes: dict[str, list[str]] | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -138,6 +157,23 @@ class CaptionerConfig(ModelConfig):
                 f"Got {self.image_size!r}."
             )
         self.check_decoder_fields()
+        w = self.tag_loss_weight
+        if isinstance(w, bool) or not isinstance(w, int | float) or w < 0:
+            raise ValueError(f"`tag_loss_weight` must be a number >= 0. Got {self.tag_loss_weight!r}.")
+        if self.tag_classes is not None:
+            ok = isinstance(self.tag_classes, dict) and all(
+                isinstance(k, str)
+                and isinstance(v, list | tuple)
+                and bool(v)
+                and all(isinstance(x, str) for x in v)
+                for k, v in self.tag_classes.items()
+            )
+            if not ok or not self.tag_classes:
+                raise ValueError(
+                    "`tag_classes` must map tag keys to non-empty lists of values, e.g. "
+                    f"{{'agent': ['left robot', 'right robot']}}. Got {self.tag_classes!r}."
+                )
+            self.tag_classes = {k: list(v) for k, v in self.tag_classes.items()}
 
     @classmethod
     def preset(cls, name: str, **overrides: object) -> CaptionerConfig:
@@ -167,6 +203,11 @@ class CaptionerConfig(ModelConfig):
     def uses_joints(self) -> bool:
         """Whether the model encodes the joint trace."""
         return self.modality in (Modality.BOTH, Modality.CONTROL)
+
+    @property
+    def uses_tag_head(self) -> bool:
+        """Whether the model has tag heads (switched on and given the training set's tag classes)."""
+        return self.tag_head and bool(self.tag_classes)
 
     @property
     def needs_regions(self) -> bool:
@@ -214,11 +255,11 @@ class CaptionerConfig(ModelConfig):
 
     @property
     def train_keys(self) -> tuple[str, ...]:
-        """Batch keys the model reads for training."""
-        return (*self.input_keys, BATCH_TOKENS)
+        """Batch keys the model reads for training (the tags too, with tag heads)."""
+        return (*self.input_keys, BATCH_TOKENS, *((BATCH_TAGS,) if self.uses_tag_head else ()))
 
 
 PRESETS: dict[str, dict[str, object]] = {
     "cpu": {},
-    "thesis": {"hidden": 1024, "n_joint_steps": 270, "trace_summary": False},
+    "thesis": {"hidden": 1024, "n_joint_steps": 270, "trace_summary": False, "joint_max_pool": False, "tag_head": False},
 }

@@ -4,12 +4,14 @@ Data flow (B batch, R regions, T joint steps, H hidden, E word embedding, L toke
 
     regions (B, R, F) --Linear+ReLU (3.2)--> I_e (B, R, H) --W_ki (once)--> image keys (B, R, H)
     joints (B, T, 14) --standardise--Linear+ReLU--> GRU (3.3) --> J_e (B, T, H), J_hidden (B, H)
-        trace_summary (ours): S = tanh(W vec(J)) (B, H); J_e <- [J_e; S] (B, T+1, H), J_hidden += S
+        joint_max_pool (ours): P = max_t J_e (B, H); J_e <- [J_e; P], J_hidden += P
+        trace_summary (ours): S = tanh(W vec(J)) (B, H); J_e <- [J_e; S], J_hidden += S
     J_e --W_kj (once)--> joint keys (B, T, H)
     decoder, per token t:
         C_i = attn(D_hidden, image keys, I_e)       additive attention, eq. 3.4-3.5
         C_j = attn(D_hidden, joint keys, J_e)       eq. 3.6-3.7
         C_final = self-attention pooling over the set {C_i, C_j}   eq. 3.8
+        (tag heads, ours: C_t = attn(D_hidden, tag keys, T_e) joins the set; see models/tag_head.py)
         D_hidden = GRUCell([embed(w_{t-1}), C_final], D_hidden)     eq. 3.9, D_hidden_0 = J_hidden
         logits_t = Linear(dropout(D_hidden))                         (B, V)
 
@@ -32,13 +34,14 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
-from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
+from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TAGS, BATCH_TOKENS
 from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
 from robodesc.models.backbones import SmallCNN
 from robodesc.models.base import RobodescModel, check_batch_keys
 from robodesc.models.captioner.configuration_captioner import Backbone, CaptionerConfig, Modality
 from robodesc.models.decoding import GenerationOutput, beam_search, greedy_search
 from robodesc.models.normalize import JointNormalizer
+from robodesc.models.tag_head import TagHead, encode_tag_targets, predicted_tags, tag_loss
 
 logger = logging.getLogger(__name__)
 
@@ -194,11 +197,15 @@ class JointEncoder(nn.Module):
         x = self.dropout(F.relu(self.proj(z)))  # (B, T, H)
         outputs, last = self.gru(x)  # (B, T, H), (1, B, H)
         last = last.squeeze(0)  # (B, H)
+        if cfg.joint_max_pool:
+            pooled = outputs.max(dim=1).values  # (B, H)
+            outputs = torch.cat([outputs, pooled[:, None]], dim=1)  # (B, T+1, H)
+            last = last + pooled
         if self.summary is not None:
             summary = self.dropout(torch.tanh(self.summary(z.flatten(1))))  # (B, H)
-            outputs = torch.cat([outputs, summary[:, None]], dim=1)  # (B, T+1, H)
+            outputs = torch.cat([outputs, summary[:, None]], dim=1)  # (B, T+1 or T+2, H)
             last = last + summary
-        return outputs, last  # (B, T(+1), H), (B, H)
+        return outputs, last  # (B, T(+2), H), (B, H)
 
 
 @dataclass
@@ -211,6 +218,9 @@ class EncoderMemory:
         image_keys: (B, R, H) I_e W_ki + b_ki, or None.
         joint_values: (B, T, H) J_e, or None without joints.
         joint_keys: (B, T, H) J_e W_kj + b_kj, or None.
+        tag_values: (B, K, H) soft embeddings of the tag heads' predictions, or None without tag heads.
+        tag_keys: (B, K, H) their attention keys, or None.
+        tag_logits: Per tag key (B, n_k) logits of the tag heads (for their loss), or None.
     """
 
     init_hidden: Tensor
@@ -218,15 +228,19 @@ class EncoderMemory:
     image_keys: Tensor | None = None
     joint_values: Tensor | None = None
     joint_keys: Tensor | None = None
+    tag_values: Tensor | None = None
+    tag_keys: Tensor | None = None
+    tag_logits: list[Tensor] | None = None
 
     def repeat_interleave(self, repeats: int) -> EncoderMemory:
         """Repeat every example ``repeats`` times along the batch (for beams): B -> B * repeats."""
-        return EncoderMemory(
-            **{
-                name: None if value is None else value.repeat_interleave(repeats, dim=0)
-                for name, value in vars(self).items()
-            }
-        )
+
+        def rep(value: Tensor | list[Tensor] | None) -> Tensor | list[Tensor] | None:
+            if isinstance(value, list):
+                return [v.repeat_interleave(repeats, dim=0) for v in value]
+            return None if value is None else value.repeat_interleave(repeats, dim=0)
+
+        return EncoderMemory(**{name: rep(value) for name, value in vars(self).items()})
 
 
 class Captioner(nn.Module):
@@ -244,7 +258,10 @@ class Captioner(nn.Module):
         self.image_attention = AdditiveAttention(H) if config.uses_images else None
         self.joint_encoder = JointEncoder(config) if config.uses_joints else None
         self.joint_attention = AdditiveAttention(H) if config.uses_joints else None
-        self.fusion = ContextSelfAttention(H) if config.modality == Modality.BOTH else None
+        self.tag_head = TagHead(H, config.tag_classes) if config.uses_tag_head else None
+        self.tag_attention = AdditiveAttention(H) if config.uses_tag_head else None
+        n_contexts = int(config.uses_images) + int(config.uses_joints) + int(config.uses_tag_head)
+        self.fusion = ContextSelfAttention(H) if n_contexts > 1 else None
         # Image-only has no J_hidden to start the decoder from (see CaptionerConfig.modality).
         self.init_from_image = nn.Linear(H, H) if config.modality == Modality.IMAGE else None
         self.embedding = nn.Embedding(config.vocab_size, config.embed_dim, padding_idx=PAD_ID)
@@ -266,6 +283,15 @@ class Captioner(nn.Module):
             memory["init_hidden"] = joint_hidden
         else:
             memory["init_hidden"] = self.init_from_image(memory["image_values"].mean(dim=1))  # (B, H)
+        if self.tag_head is not None:
+            values = torch.cat(
+                [memory[k] for k in ("image_values", "joint_values") if k in memory], dim=1
+            )  # (B, R + T, H)
+            logits, tag_values = self.tag_head(values, memory["init_hidden"])  # [(B, n_k)], (B, K, H)
+            memory["tag_logits"] = logits
+            memory["tag_values"] = tag_values
+            memory["tag_keys"] = self.tag_attention.project_keys(tag_values)  # (B, K, H)
+            memory["init_hidden"] = memory["init_hidden"] + tag_values.mean(dim=1)
         return EncoderMemory(**memory)
 
     def decode_step(self, emb: Tensor, hidden: Tensor, memory: EncoderMemory) -> tuple[Tensor, Tensor | None]:
@@ -289,8 +315,11 @@ class Captioner(nn.Module):
         if self.joint_attention is not None:
             c_j, _ = self.joint_attention(hidden, memory.joint_keys, memory.joint_values)  # (N, H)
             contexts.append(c_j)
+        if self.tag_attention is not None:
+            c_t, _ = self.tag_attention(hidden, memory.tag_keys, memory.tag_values)  # (N, H)
+            contexts.append(c_t)
         if self.fusion is not None:
-            context, _ = self.fusion(torch.stack(contexts, dim=1))  # (N, 2, H) -> (N, H)
+            context, _ = self.fusion(torch.stack(contexts, dim=1))  # (N, M, H) -> (N, H)
         else:
             context = contexts[0]
         return self.cell(torch.cat([emb, context], dim=-1), hidden), image_weights  # (N, H)
@@ -360,14 +389,15 @@ class CaptionerModel(RobodescModel):
 
     # ------------------------------------------------------------------------------------ training
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
-        """Teacher-forced cross entropy over the caption tokens, ignoring ``<pad>``.
+        """Teacher-forced cross entropy over the caption tokens, ignoring ``<pad>`` (plus the tag loss).
 
         Args:
             batch: Must hold ``config.train_keys``; ``BATCH_TOKENS`` is (B, L) ``<sos> ... <eos> <pad>*``.
 
         Returns:
-            The mean token loss and scalars ``loss``, ``token_acc`` (share of target tokens predicted
-            right by argmax) and ``n_tokens``.
+            The loss and scalars ``loss``, ``token_acc`` (share of target tokens predicted right by argmax)
+            and ``n_tokens``. With tag heads the loss is ``caption + tag_loss_weight * tag`` and the
+            scalars add ``caption_loss``, ``tag_loss`` and ``tag_acc``.
         """
         check_batch_keys(batch, self.config.train_keys, f"CaptionerModel({self.config.modality.value})")
         tokens = batch[BATCH_TOKENS]  # (B, L)
@@ -375,8 +405,23 @@ class CaptionerModel(RobodescModel):
         length = int((tokens != PAD_ID).sum(dim=1).max())
         tokens = tokens[:, :length]
         inputs, targets = tokens[:, :-1], tokens[:, 1:]  # (B, L-1)
-        logits = self.model.teacher_forced_logits(inputs, self.model.encode(batch))  # (B, L-1, V)
-        return self.caption_loss(logits, targets)
+        memory = self.model.encode(batch)
+        logits = self.model.teacher_forced_logits(inputs, memory)  # (B, L-1, V)
+        loss, scalars = self.caption_loss(logits, targets)
+        if memory.tag_logits is None:
+            return loss, scalars
+        targets = encode_tag_targets(batch[BATCH_TAGS], self.config.tag_classes, tokens.device)  # (B, K)
+        t_loss, t_scalars = tag_loss(memory.tag_logits, targets)
+        loss = loss + self.config.tag_loss_weight * t_loss
+        return loss, {**scalars, "caption_loss": scalars["loss"], "loss": float(loss.detach()), **t_scalars}
+
+    @torch.no_grad()
+    def predict_tags(self, batch: dict[str, Tensor]) -> list[dict[str, str]] | None:
+        """The tag heads' answer per example, every key included (None for a model without tag heads)."""
+        if not self.config.uses_tag_head:
+            return None
+        check_batch_keys(batch, self.config.input_keys, f"CaptionerModel({self.config.modality.value})")
+        return predicted_tags(self.model.encode(batch).tag_logits, self.config.tag_classes)
 
     # ------------------------------------------------------------------------------------ decoding
     def step(

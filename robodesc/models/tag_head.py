@@ -1,0 +1,156 @@
+"""Auxiliary tag heads (ours, not in the thesis): name each tag of Table 4.1 from the encoder memory.
+
+The thesis captioner learns the tags only through the words of its sentences. A tag decided by one word in
+twenty of one task in five (Pour's "partially"/"fully") gets so little of the caption loss that the model
+stayed at chance on it, although a linear probe reads it off the trace (``bench/joint_probe.py``). The heads
+give every tag its own loss and hand their predictions to the decoder:
+
+    memory values M = [I_e; J_e] (B, N, H)
+    per tag key k (agent, object, quantity, ...): a learnt query q_k attends over M (scaled dot product)
+        p_k = softmax(M q_k / sqrt(H)) . M + W_init D_hidden_0                        (B, H)
+        logits_k = W_k tanh(p_k)                                                      (B, n_k)
+        t_k = softmax(logits_k) E_k         a soft tag embedding                     (B, H)
+    the decoder attends to {t_k} as a third context beside C_i and C_j
+
+Targets are the episode's stored tags (``BATCH_TAGS``); a key the episode's task lacks (Pick has no
+quantity) or a value unseen in training is ignored by the loss. The classes per key are read from the
+training tags by ``tag_classes_of`` and saved in the model config.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+# Target of a tag an episode does not have.
+IGNORE_TAG = -100
+# Keys of the stored tags that are not predicted ("task" repeats "action").
+SKIPPED_KEYS = frozenset({"task"})
+
+
+def _as_dict(tags: str | Mapping[str, str]) -> Mapping[str, str]:
+    return json.loads(tags) if isinstance(tags, str) else tags
+
+
+def tag_classes_of(tags: Sequence[str | Mapping[str, str]]) -> dict[str, list[str]]:
+    """Every tag key of ``tags`` (task excluded) and its values seen, both sorted.
+
+    Args:
+        tags: Per-episode tags, as stored (JSON strings) or dicts.
+
+    Returns:
+        ``{key: [value, ...]}``.
+
+    Raises:
+        ValueError: If ``tags`` is empty.
+    """
+    if not tags:
+        raise ValueError("Cannot build tag classes from no episodes.")
+    values: dict[str, set[str]] = {}
+    for t in tags:
+        for key, value in _as_dict(t).items():
+            if key not in SKIPPED_KEYS:
+                values.setdefault(key, set()).add(str(value))
+    return {key: sorted(values[key]) for key in sorted(values)}
+
+
+def encode_tag_targets(
+    tags: Sequence[str | Mapping[str, str]], classes: Mapping[str, Sequence[str]], device: torch.device
+) -> Tensor:
+    """(B, K) class indices of each episode's tags, ``IGNORE_TAG`` where it has none or an unseen value."""
+    index = {key: {v: i for i, v in enumerate(vals)} for key, vals in classes.items()}
+    rows = []
+    for t in tags:
+        d = _as_dict(t)
+        rows.append([index[key].get(str(d[key]), IGNORE_TAG) if key in d else IGNORE_TAG for key in classes])
+    return torch.tensor(rows, dtype=torch.long, device=device)
+
+
+class TagHead(nn.Module):
+    """One classifier per tag key over the encoder memory, and soft embeddings of what it predicts.
+
+    Args:
+        hidden: Width H of the memory and of the tag embeddings.
+        classes: ``{key: values}`` (``tag_classes_of``).
+    """
+
+    def __init__(self, hidden: int, classes: Mapping[str, Sequence[str]]) -> None:
+        super().__init__()
+        self.keys = list(classes)
+        sizes = [len(classes[k]) for k in self.keys]
+        self.queries = nn.Parameter(torch.randn(len(sizes), hidden) / math.sqrt(hidden))  # (K, H)
+        self.init_proj = nn.Linear(hidden, hidden)
+        self.classifiers = nn.ModuleList(nn.Linear(hidden, n) for n in sizes)
+        self.embeddings = nn.ModuleList(nn.Linear(n, hidden, bias=False) for n in sizes)
+
+    def forward(self, values: Tensor, init_hidden: Tensor) -> tuple[list[Tensor], Tensor]:
+        """Classify.
+
+        Args:
+            values: (B, N, H) encoder memory (image regions and joint steps).
+            init_hidden: (B, H) decoder start state.
+
+        Returns:
+            Logits per key [(B, n_k)] and the soft tag embeddings (B, K, H).
+        """
+        scale = 1.0 / math.sqrt(values.shape[-1])
+        weights = (values @ self.queries.T * scale).softmax(dim=1)  # (B, N, K)
+        pooled = weights.transpose(1, 2) @ values  # (B, K, H)
+        pooled = torch.tanh(pooled + self.init_proj(init_hidden)[:, None])  # (B, K, H)
+        logits = [clf(pooled[:, k]) for k, clf in enumerate(self.classifiers)]
+        embedded = torch.stack(
+            [emb(lg.softmax(dim=-1)) for lg, emb in zip(logits, self.embeddings, strict=True)], dim=1
+        )  # (B, K, H)
+        return logits, embedded
+
+
+def tag_loss(logits: Sequence[Tensor], targets: Tensor) -> tuple[Tensor, dict[str, float]]:
+    """Mean over keys of each key's cross entropy (episodes without the key ignored).
+
+    Args:
+        logits: Per key (B, n_k).
+        targets: (B, K) from ``encode_tag_targets``.
+
+    Returns:
+        The loss and scalars ``tag_loss`` and ``tag_acc`` (share of present tags predicted right).
+    """
+    losses, correct, present = [], 0, 0
+    for k, lg in enumerate(logits):
+        target = targets[:, k]
+        mask = target != IGNORE_TAG
+        if not bool(mask.any()):
+            continue
+        losses.append(F.cross_entropy(lg.float(), target, ignore_index=IGNORE_TAG))
+        with torch.no_grad():
+            correct += int((lg.argmax(dim=-1)[mask] == target[mask]).sum())
+            present += int(mask.sum())
+    loss = torch.stack(losses).mean() if losses else logits[0].sum() * 0.0
+    return loss, {"tag_loss": float(loss.detach()), "tag_acc": correct / max(present, 1)}
+
+
+def predicted_tags(logits: Sequence[Tensor], classes: Mapping[str, Sequence[str]]) -> list[dict[str, str]]:
+    """Argmax value of every key per example (every key, whether or not the task has it)."""
+    keys = list(classes)
+    best = [lg.argmax(dim=-1).tolist() for lg in logits]
+    n = len(best[0]) if best else 0
+    return [{key: classes[key][best[k][b]] for k, key in enumerate(keys)} for b in range(n)]
+
+
+def head_accuracy(
+    predicted: Sequence[Mapping[str, str]], truth: Sequence[str | Mapping[str, str]]
+) -> dict[str, float]:
+    """Percent of episodes whose tag the heads named right, per key, over the episodes that have the key."""
+    right: dict[str, int] = {}
+    seen: dict[str, int] = {}
+    for pred, t in zip(predicted, truth, strict=True):
+        for key, value in _as_dict(t).items():
+            if key in SKIPPED_KEYS or key not in pred:
+                continue
+            seen[key] = seen.get(key, 0) + 1
+            right[key] = right.get(key, 0) + int(pred[key] == str(value))
+    return {key: 100.0 * right[key] / seen[key] for key in sorted(seen)}
