@@ -6,8 +6,12 @@ stayed at chance on it, although a linear probe reads it off the trace (``bench/
 give every tag its own loss and hand their predictions to the decoder:
 
     memory values M = [I_e; J_e] (B, N, H)
-    per tag key k (agent, object, quantity, ...): a learnt query q_k attends over M (scaled dot product)
-        p_k = softmax(M q_k / sqrt(H)) . M + W_init D_hidden_0                        (B, H)
+    trace reader (its own small GRU over the standardised trace J, max over time):
+        r = W_r max_t GRU_w(ReLU(J W_in))                                             (B, H)
+    per tag key k (agent, object, quantity, ...): a query attends over M (scaled dot product); it is a
+    learnt q_k moved by the decoder's start state (which knows from the joints where the robot reached):
+        a_k = q_k + W_q D_hidden_0                                                    (B, H)
+        p_k = softmax(M a_k / sqrt(H)) . M + W_init D_hidden_0 + r                    (B, H)
         logits_k = W_k tanh(p_k)                                                      (B, n_k)
         t_k = softmax(logits_k) E_k         a soft tag embedding                     (B, H)
     the decoder attends to {t_k} as a third context beside C_i and C_j
@@ -15,6 +19,11 @@ give every tag its own loss and hand their predictions to the decoder:
 Targets are the episode's stored tags (``BATCH_TAGS``); a key the episode's task lacks (Pick has no
 quantity) or a value unseen in training is ignored by the loss. The classes per key are read from the
 training tags by ``tag_classes_of`` and saved in the model config.
+
+Why a reader of its own: the captioner's joint GRU serves every word, and in 1,800 steps it did not learn
+Pour's partial vs full pour (the heads on its memory stayed at chance). The difference is how long and how
+far the pouring wrist stays tilted, somewhere mid-trace; a 64-wide GRU max-pooled over time and trained on
+that tag alone reads it at 100% of the test split after ~900 minibatches (``bench/joint_probe.py --gru``).
 """
 
 from __future__ import annotations
@@ -77,31 +86,59 @@ class TagHead(nn.Module):
     Args:
         hidden: Width H of the memory and of the tag embeddings.
         classes: ``{key: values}`` (``tag_classes_of``).
+        joint_dim: Values per step of the standardised trace the reader reads (0: no trace reader).
+        trace_width: Width of the trace reader's GRU.
     """
 
-    def __init__(self, hidden: int, classes: Mapping[str, Sequence[str]]) -> None:
+    def __init__(
+        self, hidden: int, classes: Mapping[str, Sequence[str]], joint_dim: int = 0, trace_width: int = 64
+    ) -> None:
         super().__init__()
         self.keys = list(classes)
+        self.reader = (
+            nn.ModuleDict(
+                {
+                    "proj": nn.Linear(joint_dim, trace_width),
+                    "gru": nn.GRU(trace_width, trace_width, batch_first=True),
+                    "out": nn.Linear(trace_width, hidden),
+                }
+            )
+            if joint_dim and trace_width
+            else None
+        )
         sizes = [len(classes[k]) for k in self.keys]
         self.queries = nn.Parameter(torch.randn(len(sizes), hidden) / math.sqrt(hidden))  # (K, H)
+        self.query_proj = nn.Linear(hidden, hidden, bias=False)
         self.init_proj = nn.Linear(hidden, hidden)
         self.classifiers = nn.ModuleList(nn.Linear(hidden, n) for n in sizes)
         self.embeddings = nn.ModuleList(nn.Linear(n, hidden, bias=False) for n in sizes)
 
-    def forward(self, values: Tensor, init_hidden: Tensor) -> tuple[list[Tensor], Tensor]:
+    def forward(
+        self, values: Tensor, init_hidden: Tensor, trace: Tensor | None = None
+    ) -> tuple[list[Tensor], Tensor]:
         """Classify.
 
         Args:
             values: (B, N, H) encoder memory (image regions and joint steps).
             init_hidden: (B, H) decoder start state.
+            trace: (B, T, D) standardised joint trace, read by the trace reader (required with one).
 
         Returns:
             Logits per key [(B, n_k)] and the soft tag embeddings (B, K, H).
+
+        Raises:
+            ValueError: If the head has a trace reader and ``trace`` is None.
         """
         scale = 1.0 / math.sqrt(values.shape[-1])
-        weights = (values @ self.queries.T * scale).softmax(dim=1)  # (B, N, K)
-        pooled = weights.transpose(1, 2) @ values  # (B, K, H)
-        pooled = torch.tanh(pooled + self.init_proj(init_hidden)[:, None])  # (B, K, H)
+        queries = self.queries[None] + self.query_proj(init_hidden)[:, None]  # (B, K, H)
+        weights = (values @ queries.transpose(1, 2) * scale).softmax(dim=1)  # (B, N, K)
+        pooled = weights.transpose(1, 2) @ values + self.init_proj(init_hidden)[:, None]  # (B, K, H)
+        if self.reader is not None:
+            if trace is None:
+                raise ValueError("This TagHead reads the joint trace: pass `trace` (B, T, D).")
+            states, _ = self.reader["gru"](F.relu(self.reader["proj"](trace)))  # (B, T, w)
+            pooled = pooled + self.reader["out"](states.max(dim=1).values)[:, None]  # (B, K, H)
+        pooled = torch.tanh(pooled)  # (B, K, H)
         logits = [clf(pooled[:, k]) for k, clf in enumerate(self.classifiers)]
         embedded = torch.stack(
             [emb(lg.softmax(dim=-1)) for lg, emb in zip(logits, self.embeddings, strict=True)], dim=1

@@ -76,6 +76,8 @@ class CaptionerConfig(ModelConfig):
             (``robodesc.models.tag_head``). Active once ``tag_classes`` is set (``robodesc.train`` sets it
             from the training tags). ``preset("thesis")`` turns it off.
         tag_loss_weight: Weight of the tag heads' loss beside the caption loss.
+        tag_trace_width: Width of the tag heads' own GRU over the standardised trace (max-pooled over time);
+            0 leaves it out. Only with joints.
         tag_classes: ``{tag key: values}`` of the training set, filled in by ``robodesc.train``.
     """
 
@@ -115,6 +117,8 @@ class CaptionerConfig(ModelConfig):
     tag_head: bool = True
     # Weight of the tag loss beside the caption loss.
     tag_loss_weight: float = 1.0
+    # Width of the tag heads' own GRU reader of the joint trace (0 = none).
+    tag_trace_width: int = 64
     # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
     tag_classes: dict[str, list[str]] | None = None
 
@@ -157,6 +161,10 @@ class CaptionerConfig(ModelConfig):
                 f"Got {self.image_size!r}."
             )
         self.check_decoder_fields()
+        if isinstance(self.tag_trace_width, bool) or not isinstance(self.tag_trace_width, int):
+            raise ValueError(f"`tag_trace_width` must be an integer >= 0. Got {self.tag_trace_width!r}.")
+        if self.tag_trace_width < 0:
+            raise ValueError(f"`tag_trace_width` must be an integer >= 0. Got {self.tag_trace_width!r}.")
         w = self.tag_loss_weight
         if isinstance(w, bool) or not isinstance(w, int | float) or w < 0:
             raise ValueError(f"`tag_loss_weight` must be a number >= 0. Got {self.tag_loss_weight!r}.")
@@ -261,5 +269,12 @@ class CaptionerConfig(ModelConfig):
 
 PRESETS: dict[str, dict[str, object]] = {
     "cpu": {},
-    "thesis": {"hidden": 1024, "n_joint_steps": 270, "trace_summary": False, "joint_max_pool": False, "tag_head": False},
+    # The thesis' sizes, and none of our additions (trace summary, max-pooled joints, tag heads).
+    "thesis": {
+        "hidden": 1024,
+        "n_joint_steps": 270,
+        "trace_summary": False,
+        "joint_max_pool": False,
+        "tag_head": False,
+    },
 }

@@ -258,7 +258,16 @@ class Captioner(nn.Module):
         self.image_attention = AdditiveAttention(H) if config.uses_images else None
         self.joint_encoder = JointEncoder(config) if config.uses_joints else None
         self.joint_attention = AdditiveAttention(H) if config.uses_joints else None
-        self.tag_head = TagHead(H, config.tag_classes) if config.uses_tag_head else None
+        self.tag_head = (
+            TagHead(
+                H,
+                config.tag_classes,
+                joint_dim=config.joint_dim if config.uses_joints else 0,
+                trace_width=config.tag_trace_width,
+            )
+            if config.uses_tag_head
+            else None
+        )
         self.tag_attention = AdditiveAttention(H) if config.uses_tag_head else None
         n_contexts = int(config.uses_images) + int(config.uses_joints) + int(config.uses_tag_head)
         self.fusion = ContextSelfAttention(H) if n_contexts > 1 else None
@@ -287,7 +296,8 @@ class Captioner(nn.Module):
             values = torch.cat(
                 [memory[k] for k in ("image_values", "joint_values") if k in memory], dim=1
             )  # (B, R + T, H)
-            logits, tag_values = self.tag_head(values, memory["init_hidden"])  # [(B, n_k)], (B, K, H)
+            trace = self.joint_encoder.norm(batch[BATCH_JOINTS]) if self.joint_encoder is not None else None
+            logits, tag_values = self.tag_head(values, memory["init_hidden"], trace)  # [(B, n_k)], (B, K, H)
             memory["tag_logits"] = logits
             memory["tag_values"] = tag_values
             memory["tag_keys"] = self.tag_attention.project_keys(tag_values)  # (B, K, H)
