@@ -233,7 +233,8 @@ class GeneralizationConfig:
             row (highest "All") is used.
         sets: Generalization datasets (at least one).
         output_dir: Study folder.
-        scale: Only ``eval_episodes`` and ``n_passes`` apply.
+        eval_episodes: Evaluate at most this many episodes per set (None: all).
+        n_passes: Stochastic forward passes of the variance figure (with ``figures``).
         caption_metrics: Also compute BLEU/METEOR/ROUGE-L/CIDEr-D.
         figures: Draw the evaluation figures.
         num_threads: torch CPU threads.
@@ -247,8 +248,10 @@ class GeneralizationConfig:
     sets: GeneralizationSets = field(default_factory=GeneralizationSets)
     # Study folder
     output_dir: str = "outputs/study"
-    # Evaluation caps (--scale.eval_episodes, --scale.n_passes)
-    scale: StudyScale = field(default_factory=StudyScale)
+    # Evaluated episodes cap per set (None: all)
+    eval_episodes: int | None = None
+    # Stochastic forward passes of the variance figure
+    n_passes: int = 100
     # BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
     caption_metrics: bool = True
     # Evaluation figures
@@ -265,6 +268,10 @@ class GeneralizationConfig:
             raise ValueError(
                 f"`sets` needs at least one of {list(GENERALIZATION_NAMES)} (e.g. --sets.lighting.root=DIR)."
             )
+        if self.eval_episodes is not None and self.eval_episodes < 1:
+            raise ValueError(f"`eval_episodes` must be >= 1 or None. Got {self.eval_episodes!r}.")
+        if self.n_passes < 1:
+            raise ValueError(f"`n_passes` must be >= 1. Got {self.n_passes!r}.")
 
 
 # ---------------------------------------------------------------------------------------------- helpers
@@ -519,10 +526,10 @@ def run_generalization(cfg: GeneralizationConfig) -> dict:
                 dataset=dataset,
                 output_dir=str(out / "generalization" / key),
                 batch_size=32,
-                max_episodes=cfg.scale.eval_episodes,
+                max_episodes=cfg.eval_episodes,
                 caption_metrics=cfg.caption_metrics,
                 figures=cfg.figures,
-                n_passes=cfg.scale.n_passes,
+                n_passes=cfg.n_passes,
                 num_threads=cfg.num_threads,
                 device=cfg.device,
                 progress=cfg.progress,

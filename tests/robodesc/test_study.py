@@ -138,6 +138,8 @@ def test_generalization_evaluates_the_best_row_on_given_sets(comparison, recorde
     table = json.loads((tmp_path / "generalization.json").read_text())
     assert table["checkpoint"] == best["rows"][best["best"]]["checkpoint"]
     assert list(table["sets"]) == ["lighting", "motion_variation"]
+    # The command line carries only what applies to an evaluation (no training scale).
+    assert "--scale." not in table["command"] and "--n_passes=100" in table["command"]
     md = (tmp_path / "generalization.md").read_text()
     for key, number, label in (("lighting", 2, "Lighting"), ("motion_variation", 4, "Motion Variation")):
         results = json.loads((tmp_path / "generalization" / key / "results.json").read_text())
