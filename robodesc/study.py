@@ -37,6 +37,7 @@ import logging
 import os
 import shutil
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -326,6 +327,14 @@ def _checks(row: dict) -> str:
     return f"{'✓' if row['ctrl'] else ''} | {'✓' if row['img'] else ''}"
 
 
+def _row_lines(table: dict, cells: Callable[[dict], str]) -> list[str]:
+    """One Markdown line per study row: number, label, modality checks, then ``cells(row)``."""
+    return [
+        f"| {list(ROWS).index(key) + 1} | {row['label']} | {_checks(row)} | {cells(row)} |"
+        for key, row in table["rows"].items()
+    ]
+
+
 def comparison_markdown(table: dict) -> str:
     """Table 4.2 with each cell as ``ours (thesis)``, then our caption metrics."""
     from robodesc.evaluate import CAPTION_METRIC_NAMES
@@ -338,9 +347,9 @@ def comparison_markdown(table: dict) -> str:
         f"| # | Model | Ctrl. | Img. | {head} |",
         "|---" * (len(TAG_METRIC_KEYS) + 4) + "|",
     ]
-    for key, row in table["rows"].items():
-        cells = " | ".join(_cell(row["ours"][k], row["thesis"][k]) for k in TAG_METRIC_KEYS)
-        lines.append(f"| {list(ROWS).index(key) + 1} | {row['label']} | {_checks(row)} | {cells} |")
+    lines += _row_lines(
+        table, lambda r: " | ".join(_cell(r["ours"][k], r["thesis"][k]) for k in TAG_METRIC_KEYS)
+    )
     caption = [k for k in CAPTION_METRIC_NAMES if all(k in r["caption"] for r in table["rows"].values())]
     if caption:
         lines += [
@@ -351,16 +360,12 @@ def comparison_markdown(table: dict) -> str:
             "| # | Model | Ctrl. | Img. | " + " | ".join(CAPTION_METRIC_NAMES[k] for k in caption) + " |",
             "|---" * (len(caption) + 4) + "|",
         ]
-        for key, row in table["rows"].items():
-            vals = " | ".join(f"{row['caption'][k]:.4f}" for k in caption)
-            lines.append(f"| {list(ROWS).index(key) + 1} | {row['label']} | {_checks(row)} | {vals} |")
+        lines += _row_lines(table, lambda r: " | ".join(f"{r['caption'][k]:.4f}" for k in caption))
     tasks = sorted({t for r in table["rows"].values() for t in r.get("per_task", {})})
     if tasks:
         lines += ["", "All (%) per task: where the errors are", ""]
         lines += ["| # | Model | Ctrl. | Img. | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 4) + "|"]
-        for key, row in table["rows"].items():
-            vals = " | ".join(_number(row.get("per_task", {}).get(t)) for t in tasks)
-            lines.append(f"| {list(ROWS).index(key) + 1} | {row['label']} | {_checks(row)} | {vals} |")
+        lines += _row_lines(table, lambda r: " | ".join(_number(r.get("per_task", {}).get(t)) for t in tasks))
     best = table["best"]
     lines += ["", f"Best row: {best} (All {table['rows'][best]['ours']['all']:.2f}).", ""]
     lines += ["```bash", table["command"], "```"]

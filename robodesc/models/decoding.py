@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 import torch
@@ -23,6 +24,51 @@ from robodesc.data.vocab import EOS_ID, PAD_ID, SOS_ID
 
 StepFn = Callable[[Tensor, Any], tuple[Tensor, Any, Tensor | None]]
 ReorderFn = Callable[[Any, Tensor], Any]
+
+
+class DecodeStrategy(StrEnum):
+    """Decoding strategies of every model's ``generate``; all share the model's ``step``."""
+
+    GREEDY = "greedy"
+    BEAM = "beam"
+
+
+def decode_args(
+    strategy: DecodeStrategy | str,
+    max_len: int | None,
+    beam_size: int | None,
+    config: Any,
+    longest: int | None = None,
+) -> tuple[DecodeStrategy, int, int]:
+    """Validate the arguments of a ``generate_ids`` call and fill in the config's defaults.
+
+    Args:
+        strategy: "greedy" or "beam".
+        max_len: Caption length including ``<sos>``/``<eos>``; None: ``config.max_len``.
+        beam_size: Beam width; None: ``config.beam_size``. Checked only for beam search.
+        config: The model config (``max_len``, ``beam_size``).
+        longest: Upper bound on ``max_len`` (a transformer's positional table), if any.
+
+    Returns:
+        (strategy, max_len, beam_size).
+
+    Raises:
+        ValueError: Naming the bad argument and its value.
+    """
+    try:
+        strategy = DecodeStrategy(strategy)
+    except ValueError:
+        raise ValueError(
+            f"`strategy` must be one of {[s.value for s in DecodeStrategy]}. Got {strategy!r}."
+        ) from None
+    max_len = config.max_len if max_len is None else max_len
+    if max_len < 2 or (longest is not None and max_len > longest):
+        bound = f"in [2, {longest}]" if longest is not None else ">= 2"
+        raise ValueError(f"`max_len` must be {bound}. Got {max_len}.")
+    beam_size = config.beam_size if beam_size is None else beam_size
+    if strategy == DecodeStrategy.BEAM and beam_size < 1:
+        raise ValueError(f"`beam_size` must be >= 1. Got {beam_size}.")
+    return strategy, max_len, beam_size
 
 
 @dataclass

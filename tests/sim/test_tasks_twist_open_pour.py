@@ -164,6 +164,21 @@ def test_pour_robot_bases_match_the_model(pool):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [1031, 1157])
+def test_pour_keeps_the_bottle_in_the_hand(pool, seed):
+    """Bottles that slid out of the fingertips when grasped with the grip site on their axis (a full and a
+    partial pour, both lost in the final rise) are still held at the end, not far out along the approach."""
+    ep = _run(pool, Task.POUR, seed)
+    assert ep.spec.object.value == "bottle"
+    assert ep.success, ep.reason
+    w = pool.get(Task.POUR)
+    site, R = w.site_pose(ep.spec.agent)
+    pos, _ = w.pose(ep.spec.body)
+    # the axis along the approach, from the grip site: 10 and 2 mm measured; the drops had crept past 33 mm
+    assert (R.T @ (pos - site))[2] < 0.015
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("plan", ["partial", "full"])
 def test_pour_quantity_tag_follows_the_measured_fraction(pool, monkeypatch, plan):
     from dataset_builder.tasks.pour import (

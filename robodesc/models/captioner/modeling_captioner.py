@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from enum import StrEnum
 from typing import Literal, overload
 
 import torch
@@ -39,18 +38,17 @@ from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
 from robodesc.models.backbones import SmallCNN
 from robodesc.models.base import RobodescModel, check_batch_keys
 from robodesc.models.captioner.configuration_captioner import Backbone, CaptionerConfig, Modality
-from robodesc.models.decoding import GenerationOutput, beam_search, greedy_search
+from robodesc.models.decoding import (
+    DecodeStrategy,
+    GenerationOutput,
+    beam_search,
+    decode_args,
+    greedy_search,
+)
 from robodesc.models.normalize import JointNormalizer
 from robodesc.models.tag_head import TagHead, encode_tag_targets, predicted_tags, tag_loss
 
 logger = logging.getLogger(__name__)
-
-
-class DecodeStrategy(StrEnum):
-    """Decoding strategies of ``generate``; all share ``CaptionerModel.step``."""
-
-    GREEDY = "greedy"
-    BEAM = "beam"
 
 
 # ----------------------------------------------------------------------------------------------- blocks
@@ -479,23 +477,12 @@ class CaptionerModel(RobodescModel):
         Raises:
             ValueError: On an unknown strategy or bad ``max_len``/``beam_size``.
         """
-        try:
-            strategy = DecodeStrategy(strategy)
-        except ValueError:
-            raise ValueError(
-                f"`strategy` must be one of {[s.value for s in DecodeStrategy]}. Got {strategy!r}."
-            ) from None
-        max_len = self.config.max_len if max_len is None else max_len
-        if max_len < 2:
-            raise ValueError(f"`max_len` must be >= 2. Got {max_len}.")
+        strategy, max_len, beam_size = decode_args(strategy, max_len, beam_size, self.config)
         check_batch_keys(batch, self.config.input_keys, f"CaptionerModel({self.config.modality.value})")
         memory = self.model.encode(batch)
         keep_attention = return_attention and self.config.uses_images
         if strategy == DecodeStrategy.GREEDY:
             return self._greedy(memory, max_len - 1, keep_attention)
-        beam_size = self.config.beam_size if beam_size is None else beam_size
-        if beam_size < 1:
-            raise ValueError(f"`beam_size` must be >= 1. Got {beam_size}.")
         return self._beam(memory, max_len - 1, beam_size, keep_attention)
 
     def _greedy(self, memory: EncoderMemory, n_steps: int, keep_attention: bool) -> GenerationOutput:

@@ -37,8 +37,8 @@ from torch import Tensor, nn
 from robodesc.constants import BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
 from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
 from robodesc.models.base import RobodescModel, check_batch_keys
-from robodesc.models.captioner.modeling_captioner import DecodeStrategy, StochasticForwardOutput
-from robodesc.models.decoding import GenerationOutput, beam_search, greedy_search
+from robodesc.models.captioner.modeling_captioner import StochasticForwardOutput
+from robodesc.models.decoding import DecodeStrategy, GenerationOutput, beam_search, decode_args, greedy_search
 from robodesc.models.m2t.configuration_m2t import M2TConfig
 from robodesc.models.normalize import JointNormalizer
 
@@ -362,18 +362,9 @@ class M2TModel(RobodescModel):
         Raises:
             ValueError: On an unknown strategy or bad ``max_len``/``beam_size``.
         """
-        try:
-            strategy = DecodeStrategy(strategy)
-        except ValueError:
-            raise ValueError(
-                f"`strategy` must be one of {[s.value for s in DecodeStrategy]}. Got {strategy!r}."
-            ) from None
-        max_len = self.config.max_len if max_len is None else max_len
-        if not 2 <= max_len <= self.config.max_len:
-            raise ValueError(f"`max_len` must be in [2, {self.config.max_len}]. Got {max_len}.")
-        beam_size = self.config.beam_size if beam_size is None else beam_size
-        if beam_size < 1:
-            raise ValueError(f"`beam_size` must be >= 1. Got {beam_size}.")
+        strategy, max_len, beam_size = decode_args(
+            strategy, max_len, beam_size, self.config, longest=self.config.max_len
+        )
         check_batch_keys(batch, self.config.input_keys, f"M2TModel({self.config.modality.value})")
         memory = self.model.encode(batch)
         B, device = memory.mask.shape[0], memory.mask.device
