@@ -12,18 +12,15 @@ import pytest
 import torch
 
 from robodesc.metrics import TAG_METRIC_KEYS
-from robodesc.study import (
+from robodesc.study import ComparisonConfig, GeneralizationConfig, main, run_comparison
+from robodesc.study_report import (
     README_END,
     README_START,
     ROWS,
     THESIS_TABLE_4_2,
     THESIS_TABLE_4_3,
-    ComparisonConfig,
-    GeneralizationConfig,
     comparison_markdown,
-    main,
     results_section,
-    run_comparison,
 )
 
 torch.set_num_threads(1)
