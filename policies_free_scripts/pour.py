@@ -2,7 +2,8 @@
 
 1. Side grasp of the container's solid lower body on the table: horizontal approach radially away from
    the robot's base, fingers closing horizontally, on the collision-free "wrist up" IK branch
-   (multi-seed IK), as the Twist holder does.
+   (multi-seed IK), as the Twist holder does. The hand goes `GRASP_DEPTH` past the container's axis, so
+   the axis sits mid-pad: at the pads' front edge the container creeps out of the fingertips.
 2. A straight lift, then a straight carry (IK at every step, the container kept exactly upright: a
    joint-space segment tilts it on the way and spills) to the pour pose, where the approach again points
    radially away from the base (the heading that reaches all nine table locations for both robots,
@@ -27,6 +28,12 @@ from policies_free_scripts.common import CLOSED, Actions, Motion, PlanningError
 
 UP = np.array([0.0, 0.0, 1.0])
 GRASP_HEIGHT = 0.06  # grip site above the container's bottom (on the solid lower body)
+# The grip site goes this far past the container's axis, along the approach: the axis then sits mid-pad
+# (the pads span ~27 mm behind the site to ~7 mm ahead of it; the palm face is 55 mm behind it). Grasped
+# with the site on the axis, the container sat at the pads' front edge (the arm stops ~5 mm short) and crept
+# out along the approach through carry, tilt and rise (+5..25 mm more by the end); the tall bottle, whose
+# tilt torque is the largest, slipped out of the fingertips (3 of 39 bottles dropped, seeds 1000-1199).
+GRASP_DEPTH = 0.015
 LIP_CLEARANCE = 0.02  # the opening's lowest point stays this far above the bowl's rim
 # The particles start to leave at ~90-95 deg (the bottle: ~125 deg, through its neck): the
 # pour pose puts the lip, at that tilt, `AIM_SHORT` short of the bowl's centre (they fly on a little).
@@ -105,7 +112,7 @@ def expert(world, spec) -> Actions:
     if spec.approach_yaw:  # motion variation: the approach turned about z (the task kept its corridor clear)
         a0 = _rot_z(spec.approach_yaw) @ a0
     R_side = grip_rotation(a0, -np.cross(UP, a0))
-    grasp = np.array([pos[0], pos[1], bottom + GRASP_HEIGHT])
+    grasp = np.array([pos[0], pos[1], bottom + GRASP_HEIGHT]) + GRASP_DEPTH * a0
     # 1. side grasp of the solid lower body: pre-grasp 13 cm back and 5 cm up, 7 cm back, grasp
     yield from mo.hold(6)  # the particles settle in the cavity
     yield from mo.to_pose(side, grasp - 0.13 * a0 + (0, 0, 0.05), R_side, 40, best=True)
