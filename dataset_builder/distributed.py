@@ -79,8 +79,9 @@ class RecordShard(PipelineStep):
         from dataset_builder.record import record
 
         cfg = self.shard_config(rank)
+        worlds = worker_worlds(cfg.camera_size)
         try:
-            summary = record(cfg, progress=False)
+            summary = record(cfg, progress=False, worlds=worlds)
         except Exception as e:  # a shard killed mid-write: keep its files aside, record it again
             root = cfg.dataset_root()
             if not root.exists():
@@ -90,10 +91,25 @@ class RecordShard(PipelineStep):
                 "shard %d unreadable (%s: %s); moved to %s and re-recorded", rank, type(e).__name__, e, aside
             )
             shutil.move(root, aside)
-            summary = record(cfg, progress=False)
+            summary = record(cfg, progress=False, worlds=worlds)
         write_shard_stats(cfg.dataset_root(), summary)
         self.stat_update("episodes", value=sum(summary.recorded.values()))
         yield from ()
+
+
+# This worker process's compiled worlds, kept from shard to shard (datatrove's local executor runs many
+# shards per process): compiling the five task scenes and starting their renderers again for every shard
+# of 25 episodes cost seconds per episode. Episodes only ever `reset()` a world, as in a one-process run.
+_WORKER_WORLDS: dict[int, object] = {}
+
+
+def worker_worlds(camera_size: int):
+    """The `WorldPool` of this process for `camera_size`, made on first use."""
+    from dataset_builder.episode import WorldPool
+
+    if camera_size not in _WORKER_WORLDS:
+        _WORKER_WORLDS[camera_size] = WorldPool(camera_size=camera_size)
+    return _WORKER_WORLDS[camera_size]
 
 
 # ------------------------------------------------------------------------------ progress and summary

@@ -400,8 +400,15 @@ def write_episode(ds, ep, captions) -> None:
 
 
 # ----------------------------------------------------------------------------------------- main loop
-def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
-    """Records `cfg.episodes` episodes (continuing a partial dataset at the same root)."""
+def record(cfg: RecordConfig, progress: bool = True, worlds=None) -> RecordSummary:
+    """Records `cfg.episodes` episodes (continuing a partial dataset at the same root).
+
+    Args:
+        cfg: What to record.
+        progress: Show a progress bar.
+        worlds: A `WorldPool` to run the episodes in, kept open afterwards (a worker that records shard
+            after shard reuses its compiled worlds and renderers); None: a pool of its own, closed at the end.
+    """
     import datasets
 
     from cards.dataset_card import write_dataset_card
@@ -417,7 +424,9 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
         logger.info("%s already holds slots up to %d: nothing to do", summary.root, end)
         ds.finalize()
         return summary
-    worlds = WorldPool(camera_size=cfg.camera_size)
+    own_worlds = worlds is None
+    if own_worlds:
+        worlds = WorldPool(camera_size=cfg.camera_size)
     every = CONTROL_HZ // cfg.fps
     t0 = time.perf_counter()
     bar = tqdm(
@@ -456,7 +465,8 @@ def record(cfg: RecordConfig, progress: bool = True) -> RecordSummary:
     finally:
         bar.close()
         ds.finalize()
-        worlds.close()
+        if own_worlds:
+            worlds.close()
         write_provenance(summary.root, cfg, episodes_done=ds.meta.total_episodes, next_slot=next_slot)
     write_task_aug_rows(summary.root)
     write_dataset_card(summary.root)

@@ -11,5 +11,8 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 (lerobot's video encoder): errors only
-os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe threads only burn CPU beside parallel workers
+# llvmpipe rasterises in the calling thread: its worker threads only add hand-offs at 128 px beside
+# parallel recorders (a frame 35-47 ms with 0 vs 47-56 ms with 1 thread on the loaded 2-core machine;
+# the pixels are identical)
+os.environ.setdefault("LP_NUM_THREADS", "0")
 logging.getLogger("robosuite_logs").addFilter(lambda r: r.levelno >= logging.ERROR)

@@ -43,10 +43,11 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
         seed=cfg.seed,
         fps=cfg.fps,
         workers=2,
-        shard_size=2,
+        shard_size=1,
         root=str(tmp_path / "merged"),
     )
-    assert n_shards(sharded.episodes, sharded.shard_size) == 2
+    # three shards on two workers: one worker records two shards in the worlds it kept from the first
+    assert n_shards(sharded.episodes, sharded.shard_size) == 3
     merged = record_sharded(sharded)
     one, many = _episodes(root), _episodes(merged)
     assert [e["seed"] for e in one] == [e["seed"] for e in many] == [cfg.slot_seed(k) for k in range(3)]
@@ -62,6 +63,15 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
     assert shards_done(sharded)[0] == 3
     report = summary.report()
     assert "pick" in report and "episodes=    2" in report and "episodes/hour" in report
+
+
+def test_a_worker_keeps_its_worlds_from_shard_to_shard():
+    from dataset_builder.distributed import worker_worlds
+
+    pool = worker_worlds(32)
+    assert worker_worlds(32) is pool and worker_worlds(64) is not pool
+    world = pool.get("pick")
+    assert worker_worlds(32).get("pick") is world  # compiled once per process
 
 
 def test_slurm_pipeline_is_built_without_a_cluster(tmp_path):
