@@ -12,9 +12,14 @@ give every tag its own loss and hand their predictions to the decoder:
     learnt q_k moved by the decoder's start state (which knows from the joints where the robot reached):
         a_k = q_k + W_q D_hidden_0                                                    (B, H)
         p_k = softmax(M a_k / sqrt(H)) . M + W_init D_hidden_0 + r                    (B, H)
-        logits_k = W_k tanh(p_k)                                                      (B, n_k)
+        logits_k = W_k tanh(p_k) + U_k [vec(J); max_t J; min_t J]                    (B, n_k)
         t_k = softmax(logits_k) E_k         a soft tag embedding                     (B, H)
     the decoder attends to {t_k} as a third context beside C_i and C_j
+
+The ``U_k`` term (the trace probe) is a softmax regression on the whole standardised trace added straight
+to the logits: the linear probe of ``bench/joint_probe.py`` reads Pour's partial vs full pour and the
+grasped object off exactly that vector, but summed into ``p_k`` under the tanh (beside the attention and
+the start state) the same signal stayed at chance for quantity after 900 training steps.
 
 Targets are the episode's stored tags (``BATCH_TAGS``); a key the episode's task lacks (Pick has no
 quantity) or a value unseen in training is ignored by the loss. The classes per key are read from the
@@ -88,10 +93,17 @@ class TagHead(nn.Module):
         classes: ``{key: values}`` (``tag_classes_of``).
         joint_dim: Values per step of the standardised trace the reader reads (0: no trace reader).
         trace_width: Width of the trace reader's GRU.
+        trace_steps: Steps T of the standardised trace for the trace probe (0: no trace probe); needs
+            ``joint_dim``.
     """
 
     def __init__(
-        self, hidden: int, classes: Mapping[str, Sequence[str]], joint_dim: int = 0, trace_width: int = 64
+        self,
+        hidden: int,
+        classes: Mapping[str, Sequence[str]],
+        joint_dim: int = 0,
+        trace_width: int = 64,
+        trace_steps: int = 0,
     ) -> None:
         super().__init__()
         self.keys = list(classes)
@@ -107,6 +119,11 @@ class TagHead(nn.Module):
             else None
         )
         sizes = [len(classes[k]) for k in self.keys]
+        self.sizes = sizes
+        # one linear map to every key's logits at once, split per key in forward
+        self.probe = (
+            nn.Linear((trace_steps + 2) * joint_dim, sum(sizes)) if joint_dim and trace_steps else None
+        )
         self.queries = nn.Parameter(torch.randn(len(sizes), hidden) / math.sqrt(hidden))  # (K, H)
         self.query_proj = nn.Linear(hidden, hidden, bias=False)
         self.init_proj = nn.Linear(hidden, hidden)
@@ -121,7 +138,8 @@ class TagHead(nn.Module):
         Args:
             values: (B, N, H) encoder memory (image regions and joint steps).
             init_hidden: (B, H) decoder start state.
-            trace: (B, T, D) standardised joint trace, read by the trace reader (required with one).
+            trace: (B, T, D) standardised joint trace, read by the trace reader and the trace probe
+                (required with either).
 
         Returns:
             Logits per key [(B, n_k)] and the soft tag embeddings (B, K, H).
@@ -133,13 +151,19 @@ class TagHead(nn.Module):
         queries = self.queries[None] + self.query_proj(init_hidden)[:, None]  # (B, K, H)
         weights = (values @ queries.transpose(1, 2) * scale).softmax(dim=1)  # (B, N, K)
         pooled = weights.transpose(1, 2) @ values + self.init_proj(init_hidden)[:, None]  # (B, K, H)
+        if (self.reader is not None or self.probe is not None) and trace is None:
+            raise ValueError("This TagHead reads the joint trace: pass `trace` (B, T, D).")
         if self.reader is not None:
-            if trace is None:
-                raise ValueError("This TagHead reads the joint trace: pass `trace` (B, T, D).")
             states, _ = self.reader["gru"](F.relu(self.reader["proj"](trace)))  # (B, T, w)
             pooled = pooled + self.reader["out"](states.max(dim=1).values)[:, None]  # (B, K, H)
         pooled = torch.tanh(pooled)  # (B, K, H)
         logits = [clf(pooled[:, k]) for k, clf in enumerate(self.classifiers)]
+        if self.probe is not None:
+            features = torch.cat(
+                [trace.flatten(1), trace.amax(dim=1), trace.amin(dim=1)], dim=1
+            )  # (B, (T+2)D)
+            direct = self.probe(features).split(self.sizes, dim=-1)  # [(B, n_k)]
+            logits = [lg + d for lg, d in zip(logits, direct, strict=True)]
         embedded = torch.stack(
             [emb(lg.softmax(dim=-1)) for lg, emb in zip(logits, self.embeddings, strict=True)], dim=1
         )  # (B, K, H)

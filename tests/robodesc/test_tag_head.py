@@ -84,6 +84,23 @@ def test_head_shapes_and_predicted_tags():
     assert len(tags) == 3 and all(tags[b][k] in classes[k] for b in range(3) for k in classes)
 
 
+def test_trace_probe_adds_a_linear_read_of_every_step_to_the_logits():
+    classes = tag_classes_of(TAGS)
+    torch.manual_seed(0)
+    head = TagHead(16, classes, joint_dim=14, trace_width=0, trace_steps=8)
+    values, init = torch.randn(2, 7, 16), torch.randn(2, 16)
+    with pytest.raises(ValueError, match="trace"):
+        head(values, init)
+    trace = torch.randn(2, 8, 14)
+    moved = trace.clone()
+    moved[:, 3, 5] += 1.0  # one joint at one mid-trace step: only the probe sees it (no reader)
+    (a, _), (b, _) = head(values, init, trace), head(values, init, moved)
+    assert all(not torch.allclose(x, y) for x, y in zip(a, b, strict=True))
+    assert CaptionerModel(tagged_config()).model.tag_head.probe is not None
+    assert CaptionerModel(tagged_config(tag_trace_probe=False)).model.tag_head.probe is None
+    assert CaptionerModel(tagged_config(modality="image")).model.tag_head.probe is None
+
+
 def test_head_is_off_without_classes_and_in_the_thesis_preset():
     assert not small_config().uses_tag_head
     assert BATCH_TAGS not in small_config().train_keys

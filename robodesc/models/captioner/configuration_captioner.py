@@ -78,6 +78,8 @@ class CaptionerConfig(ModelConfig):
         tag_loss_weight: Weight of the tag heads' loss beside the caption loss.
         tag_trace_width: Width of the tag heads' own GRU over the standardised trace (max-pooled over time);
             0 leaves it out. Only with joints.
+        tag_trace_probe: Whether the tag heads add a softmax regression on the whole standardised trace
+            (and its max and min over time) to their logits. Only with joints.
         tag_classes: ``{tag key: values}`` of the training set, filled in by ``robodesc.train``.
     """
 
@@ -119,6 +121,8 @@ class CaptionerConfig(ModelConfig):
     tag_loss_weight: float = 1.0
     # Width of the tag heads' own GRU reader of the joint trace (0 = none).
     tag_trace_width: int = 64
+    # Add a linear map of the whole standardised trace to the tag heads' logits.
+    tag_trace_probe: bool = True
     # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
     tag_classes: dict[str, list[str]] | None = None
 

@@ -262,6 +262,7 @@ class Captioner(nn.Module):
                 config.tag_classes,
                 joint_dim=config.joint_dim if config.uses_joints else 0,
                 trace_width=config.tag_trace_width,
+                trace_steps=config.n_joint_steps if config.tag_trace_probe else 0,
             )
             if config.uses_tag_head
             else None
