@@ -20,6 +20,7 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import shutil
 import threading
 import time
@@ -80,8 +81,17 @@ class RecordShard(PipelineStep):
 
         cfg = self.shard_config(rank)
         worlds = worker_worlds(cfg.camera_size)
+        # A worker outlives a killed parent recorder; it stops at its next episode (the shard stays
+        # finalized and resumable) rather than write on beside the rerun, which waits for its lock.
+        parent = os.getppid()
+        kw = {
+            "progress": False,
+            "worlds": worlds,
+            "stop": lambda: os.getppid() != parent,
+            "wait_for_lock": True,
+        }
         try:
-            summary = record(cfg, progress=False, worlds=worlds)
+            summary = record(cfg, **kw)
         except Exception as e:  # a shard killed mid-write: keep its files aside, record it again
             root = cfg.dataset_root()
             if not root.exists():
@@ -91,7 +101,7 @@ class RecordShard(PipelineStep):
                 "shard %d unreadable (%s: %s); moved to %s and re-recorded", rank, type(e).__name__, e, aside
             )
             shutil.move(root, aside)
-            summary = record(cfg, progress=False, worlds=worlds)
+            summary = record(cfg, **kw)
         write_shard_stats(cfg.dataset_root(), summary)
         self.stat_update("episodes", value=sum(summary.recorded.values()))
         yield from ()

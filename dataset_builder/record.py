@@ -22,11 +22,14 @@ never uploads.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import logging
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -400,7 +403,40 @@ def write_episode(ds, ep, captions) -> None:
 
 
 # ----------------------------------------------------------------------------------------- main loop
-def record(cfg: RecordConfig, progress: bool = True, worlds=None) -> RecordSummary:
+@contextlib.contextmanager
+def root_lock(root: Path, wait: bool = False) -> Iterator[None]:
+    """Holds an exclusive lock on `root` (the file `<root>.lock` beside it) while one recorder writes it.
+
+    Args:
+        root: The dataset root.
+        wait: Block until the lock is free (a shard whose previous, orphaned writer is finishing its
+            episode); False: fail at once.
+
+    Raises:
+        RecordError: Another process holds the lock and `wait` is False.
+    """
+    lock = root.with_name(root.name + ".lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            raise RecordError(
+                f"another recorder is writing {root} (it holds {lock}); let it finish or stop it first"
+            ) from None
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def record(
+    cfg: RecordConfig,
+    progress: bool = True,
+    worlds=None,
+    stop: Callable[[], bool] | None = None,
+    wait_for_lock: bool = False,
+) -> RecordSummary:
     """Records `cfg.episodes` episodes (continuing a partial dataset at the same root).
 
     Args:
@@ -408,7 +444,19 @@ def record(cfg: RecordConfig, progress: bool = True, worlds=None) -> RecordSumma
         progress: Show a progress bar.
         worlds: A `WorldPool` to run the episodes in, kept open afterwards (a worker that records shard
             after shard reuses its compiled worlds and renderers); None: a pool of its own, closed at the end.
+        stop: Asked before every slot; True ends the recording there, the dataset finalized and
+            resumable (a shard worker whose parent recorder was killed).
+        wait_for_lock: Wait for another recorder of the same root to finish instead of failing.
+
+    Raises:
+        RecordError: Bad settings, an existing dataset recorded with other settings, or another
+            recorder writing the same root.
     """
+    with root_lock(cfg.dataset_root(), wait=wait_for_lock):
+        return _record(cfg, progress, worlds, stop)
+
+
+def _record(cfg: RecordConfig, progress: bool, worlds, stop: Callable[[], bool] | None) -> RecordSummary:
     import datasets
 
     from cards.dataset_card import write_dataset_card
@@ -438,6 +486,9 @@ def record(cfg: RecordConfig, progress: bool = True, worlds=None) -> RecordSumma
     )
     try:
         for slot in range(next_slot, end):
+            if stop is not None and stop():
+                logger.warning("recording of %s stopped at slot %d (resumable)", summary.root, slot)
+                break
             task = tasks[slot % len(tasks)]  # the global slot decides: shards record the same episodes
             for attempt in range(cfg.max_attempts):
                 seed = cfg.slot_seed(slot, attempt)

@@ -1,9 +1,11 @@
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -111,7 +113,10 @@ _CMD = [
 ]
 
 
-def test_sigkill_then_rerun_gives_exactly_n_episodes_without_gaps(tmp_path):
+@pytest.mark.parametrize("whole_group", [True, False], ids=["group", "parent-only"])
+def test_sigkill_then_rerun_gives_exactly_n_episodes_without_gaps(tmp_path, whole_group):
+    """SIGKILL of the recorder and its workers, or of the recorder alone (its workers live on, orphaned,
+    and must stop at their next episode instead of writing beside the rerun)."""
     root = tmp_path / "ds"
     cmd = [*_CMD, "--root", str(root)]
     env = dict(os.environ)
@@ -125,7 +130,10 @@ def test_sigkill_then_rerun_gives_exactly_n_episodes_without_gaps(tmp_path):
             break
         time.sleep(0.5)
     time.sleep(2)
-    os.killpg(proc.pid, signal.SIGKILL)
+    if whole_group:
+        os.killpg(proc.pid, signal.SIGKILL)
+    else:
+        os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (root / "meta" / F.PROVENANCE_FILE).exists()  # not merged yet
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
@@ -133,3 +141,28 @@ def test_sigkill_then_rerun_gives_exactly_n_episodes_without_gaps(tmp_path):
     cfg = RecordConfig(tasks="pick", episodes=4, seed=20)
     eps = _episodes(root)
     assert [e["seed"] for e in eps] == [cfg.slot_seed(k) for k in range(4)]
+    # no worker of the killed recorder is left recording (an orphan stops at its next episode); datatrove's
+    # Manager server process, forked by the killed recorder, lingers asleep and is cleaned up here
+    deadline = time.time() + 60
+    while _group_workers(proc.pid) and time.time() < deadline:
+        time.sleep(0.5)
+    left = _group_workers(proc.pid)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    assert not left, f"workers of the killed recorder still running after the rerun: {left}"
+
+
+def _group_workers(pgid: int) -> list[int]:
+    """Pids of the multiprocess pool workers in process group `pgid`."""
+    found = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            cmd = Path(f"/proc/{d}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat[2]) == pgid and stat[0] != "Z" and b"spawn_main" in cmd:
+            found.append(int(d))
+    return found

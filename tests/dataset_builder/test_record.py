@@ -6,7 +6,7 @@ import pytest
 
 from dataset_builder import features as F
 from dataset_builder.language import parse
-from dataset_builder.record import RecordConfig, RecordError, main, record
+from dataset_builder.record import RecordConfig, RecordError, main, record, root_lock
 
 pytestmark = pytest.mark.sim
 
@@ -96,6 +96,25 @@ def test_rerun_resumes_to_exactly_n_episodes(recorded, tmp_path):
     assert seeds == [more.slot_seed(k) for k in range(4)]
     # asking again for 4 records nothing
     assert sum(record(more, progress=False).recorded.values()) == 0
+
+
+def test_stop_ends_at_a_slot_and_a_rerun_continues(tmp_path):
+    cfg = RecordConfig(tasks="pick", episodes=2, root=str(tmp_path / "ds"), seed=7, fps=10)
+    asked = []
+    summary = record(cfg, progress=False, stop=lambda: asked.append(1) or len(asked) > 1)
+    assert sum(summary.recorded.values()) == 1 and len(asked) == 2
+    assert _load(cfg.dataset_root()).meta.total_episodes == 1
+    assert sum(record(cfg, progress=False).recorded.values()) == 1
+    ds = _load(cfg.dataset_root())
+    seeds = [int(ds[int(ds.meta.episodes[e]["dataset_from_index"])][F.SEED]) for e in range(2)]
+    assert seeds == [cfg.slot_seed(0), cfg.slot_seed(1)]
+
+
+def test_a_second_recorder_of_the_same_root_is_refused(tmp_path):
+    cfg = RecordConfig(tasks="pick", episodes=1, root=str(tmp_path / "ds"), fps=10)
+    with root_lock(cfg.dataset_root()), pytest.raises(RecordError, match="another recorder is writing"):
+        record(cfg, progress=False)
+    assert not cfg.dataset_root().exists()  # nothing was started
 
 
 def test_existing_dataset_with_other_settings_is_refused(recorded):
