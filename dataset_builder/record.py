@@ -26,6 +26,7 @@ import contextlib
 import fcntl
 import json
 import logging
+import os
 import sys
 import time
 from collections import Counter
@@ -76,8 +77,10 @@ class RecordConfig:
     split: str = "train"
     # Front camera image side (pixels)
     camera_size: int = 128
-    # Dataset fps, a divisor of the 20 Hz control rate
-    fps: int = 10
+    # Dataset fps, a divisor of the 20 Hz control rate. 5: every 4th control step is recorded (and
+    # rendered); the captioner reads the first and last frame and a 64-step resampled trace, and half the
+    # frames of 10 fps took ~30% off the cost of an episode.
+    fps: int = 5
     # Generalization condition: standard (the cogent-action pairs held out), cogent_action, lighting,
     # object_variation or motion_variation (thesis Table 4.3)
     condition: str = "standard"
@@ -243,6 +246,8 @@ class RecordSummary:
     skipped: list[int] = field(default_factory=list)
     wall_s: float = 0.0
     resumed_from: int = 0
+    # Episodes recorded by this run where `recorded` also counts earlier runs' (a resumed sharded run).
+    this_run: int | None = None
     timings: Counter = field(default_factory=Counter)  # seconds: sim, render, write (encode + parquet)
 
     def success_rate(self, task: Task) -> float:
@@ -259,8 +264,9 @@ class RecordSummary:
             )
         n = sum(self.recorded.values())
         lines.append(f"  failures retried: {len(self.failures)}, slots skipped: {len(self.skipped)}")
-        rate = n / self.wall_s * 3600 if self.wall_s else 0.0
-        lines.append(f"  wall time {self.wall_s:.1f} s, {rate:.0f} episodes/hour")
+        new = n if self.this_run is None else self.this_run  # not the shards recorded by an earlier run
+        rate = new / self.wall_s * 3600 if self.wall_s else 0.0
+        lines.append(f"  this run: {new} episodes, wall time {self.wall_s:.1f} s, {rate:.0f} episodes/hour")
         return "\n".join(lines)
 
 
@@ -378,6 +384,22 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
     tmp.replace(path)
 
 
+@contextlib.contextmanager
+def keep_scheduling() -> Iterator[None]:
+    """Restores this thread's scheduling policy after the block.
+
+    lerobot encodes the videos with SVT-AV1 (libsvtav1), which switches the calling thread to SCHED_FIFO
+    at priority 99 where it may (as root): a recorder then starves every other process of the machine
+    (a training run beside it got ~10% of a core).
+    """
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        yield
+    finally:
+        if (os.sched_getscheduler(0), os.sched_getparam(0)) != (policy, param):
+            os.sched_setscheduler(0, policy, param)
+
+
 def write_episode(ds, ep, captions) -> None:
     """Appends one successful episode to the dataset."""
     tags = json.dumps(ep.tags, sort_keys=True)
@@ -399,7 +421,8 @@ def write_episode(ds, ep, captions) -> None:
                 F.TASK: captions.canonical,
             }
         )
-    ds.save_episode(parallel_encoding=False)
+    with keep_scheduling():
+        ds.save_episode(parallel_encoding=False)
 
 
 # ----------------------------------------------------------------------------------------- main loop
@@ -534,9 +557,9 @@ def main(argv: list[str] | None = None) -> int:
         if cli.push_to_hub is not None:
             check_push_target(cli.push_to_hub)  # before hours of recording, not after
         if cfg.workers > 1 or cfg.slurm_partition:
-            from dataset_builder.distributed import record_sharded, shard_summary
+            from dataset_builder.distributed import record_sharded, shard_summary, shards_done
 
-            t0 = time.perf_counter()
+            t0, before = time.perf_counter(), shards_done(cfg)[0]
             root = record_sharded(cfg, local=cfg.slurm_partition is None)
             if root is None:
                 print("shards launched on SLURM; rerun this command when they are done to merge")  # noqa: T201
@@ -544,6 +567,7 @@ def main(argv: list[str] | None = None) -> int:
                     print("--push_to_hub: nothing uploaded yet; the rerun that merges uploads")  # noqa: T201
                 return 0
             summary = shard_summary(cfg, root, wall_s=time.perf_counter() - t0)
+            summary.this_run = sum(summary.recorded.values()) - before
         else:
             summary = record(cfg)
     except PushError as e:

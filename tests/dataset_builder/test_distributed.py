@@ -65,6 +65,9 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
     assert shards_done(sharded)[0] == 3
     report = summary.report()
     assert "pick" in report and "episodes=    2" in report and "episodes/hour" in report
+    assert "this run: 3 episodes, wall time 10.0 s, 1080 episodes/hour" in report
+    summary.this_run = 1  # a rerun that resumed from 2 recorded episodes rates only its own
+    assert "this run: 1 episodes, wall time 10.0 s, 360 episodes/hour" in summary.report()
 
 
 def test_a_worker_keeps_its_worlds_from_shard_to_shard():

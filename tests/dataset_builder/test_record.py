@@ -1,4 +1,5 @@
 import json
+import os
 import subprocess
 import sys
 
@@ -101,8 +102,11 @@ def test_rerun_resumes_to_exactly_n_episodes(recorded, tmp_path):
 def test_stop_ends_at_a_slot_and_a_rerun_continues(tmp_path):
     cfg = RecordConfig(tasks="pick", episodes=2, root=str(tmp_path / "ds"), seed=7, fps=10)
     asked = []
+    policy = os.sched_getscheduler(0), os.sched_getparam(0)
     summary = record(cfg, progress=False, stop=lambda: asked.append(1) or len(asked) > 1)
     assert sum(summary.recorded.values()) == 1 and len(asked) == 2
+    # the video encoder (SVT-AV1) must not leave the recorder at real-time priority
+    assert (os.sched_getscheduler(0), os.sched_getparam(0)) == policy
     assert _load(cfg.dataset_root()).meta.total_episodes == 1
     assert sum(record(cfg, progress=False).recorded.values()) == 1
     ds = _load(cfg.dataset_root())
