@@ -79,7 +79,7 @@ class RecordConfig:
     camera_size: int = 128
     # Dataset fps, a divisor of the 20 Hz control rate. 5: every 4th control step is recorded (and
     # rendered); the captioner reads the first and last frame and a 64-step resampled trace, and half the
-    # frames of 10 fps took ~30% off the cost of an episode.
+    # frames of 10 fps made an episode about a third cheaper.
     fps: int = 5
     # Generalization condition: standard (the cogent-action pairs held out), cogent_action, lighting,
     # object_variation or motion_variation (thesis Table 4.3)
