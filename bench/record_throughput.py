@@ -3,7 +3,7 @@
     python bench/record_throughput.py --episodes 10
 
 Records `--episodes` episodes of every implemented task (balanced) at the default settings (128 px,
-10 fps) with one process, splitting its time into simulation, rendering and encoding/writing; records
+5 fps) with one process, splitting its time into simulation, rendering and encoding/writing; records
 the same number again with 2 workers (datatrove shards + merge); and runs the same episodes once more
 with physics and rendering only (no dataset), the floor. Prints JSON lines and the ratios.
 Goal (issue): 10,000 episodes with video in <= 4 h on this 2-core machine; per-episode cost <= 1.5x floor.
