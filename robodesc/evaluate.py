@@ -23,7 +23,7 @@ import json
 import logging
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
@@ -87,6 +87,8 @@ class EvalConfig:
         num_threads: torch CPU threads.
         device: "cpu" or "cuda".
         progress: Show progress bars.
+        heads_decide: Tag keys whose words the decoding takes from the model's tag heads (captioner with
+            tag heads only; e.g. ``[quantity]``); empty: the decoder alone decides every word.
     """
 
     # Checkpoint folder, training output_dir, or Hub model id
@@ -119,6 +121,8 @@ class EvalConfig:
     device: str = "cpu"
     # Show progress bars
     progress: bool = True
+    # Tag keys whose words decoding takes from the tag heads, e.g. [quantity] (captioner with tag heads)
+    heads_decide: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.strategy not in ("beam", "greedy"):
@@ -367,6 +371,16 @@ def evaluate(cfg: EvalConfig) -> dict:
     """
     torch.set_num_threads(cfg.num_threads)
     model, train_config = load_checkpoint(cfg.checkpoint, cfg.device)
+    if cfg.heads_decide:
+        if not getattr(model.config, "uses_tag_head", False):
+            raise CheckpointError(
+                f"--heads_decide needs a captioner with tag heads; {cfg.checkpoint} has none."
+            )
+        try:
+            model.config.heads_decide = tuple(cfg.heads_decide)
+            model.config.__post_init__()
+        except ValueError as e:
+            raise ValueError(f"--heads_decide: {e}") from None
     dataset = eval_dataset(model, train_config, cfg.dataset, cfg.max_episodes, cfg.progress)
     predictions = predict(model, dataset, cfg.strategy, cfg.batch_size, cfg.beam_size, cfg.progress)
     tags = [dataset.index.tags[i] for i, _ in dataset.samples]
@@ -392,6 +406,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "checkpoint": str(cfg.checkpoint),
         "dataset": cfg.dataset.name,
         "strategy": cfg.strategy,
+        "heads_decide": list(cfg.heads_decide),
         "beam_size": beam,
         "model": model_label(model),
     }

@@ -153,6 +153,23 @@ def test_cli_flags_and_bad_dataset(trained_checkpoint, recorded, tmp_path, caplo
         ]
     )
     assert rc == 0 and json.loads((out / "results.json").read_text())["strategy"] == "greedy"
+    rc = main(  # the tag heads decide the quantity words
+        [
+            f"--checkpoint={trained_checkpoint}",
+            f"--dataset.root={recorded.test}",
+            f"--output_dir={out / 'heads'}",
+            "--caption_metrics=false",
+            "--figures=false",
+            "--heads_decide=[quantity]",
+            "--progress=false",
+        ]
+    )
+    heads = json.loads((out / "heads" / "results.json").read_text())
+    assert rc == 0 and heads["heads_decide"] == ["quantity"]
+    rc = main(
+        [f"--checkpoint={trained_checkpoint}", f"--dataset.root={recorded.test}", "--heads_decide=[color]"]
+    )
+    assert rc == 2 and "heads_decide" in caplog.text
     rc = main(
         [f"--checkpoint={trained_checkpoint}", f"--dataset.root={tmp_path / 'nowhere'}", "--progress=false"]
     )

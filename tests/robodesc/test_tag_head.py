@@ -211,3 +211,31 @@ def test_predict_tags_is_none_without_heads():
     tagged = tagged_config()
     got = CaptionerModel(tagged, VOCAB).predict_tags(make_batch(tagged, B=3))
     assert len(got) == 3 and set(got[0]) == set(tagged.tag_classes)
+
+
+def test_heads_decide_bars_the_quantity_words_the_heads_did_not_pick():
+    from test_models_captioner import CAPTIONS
+
+    from robodesc.data.vocab import Vocabulary
+
+    vocab = Vocabulary.build([*CAPTIONS, "the red mug was fully poured", "the red mug was completely poured"])
+    config = tagged_config(vocab_size=len(vocab), heads_decide=["quantity"])
+    assert config.heads_decide == ("quantity",)
+    torch.manual_seed(0)
+    model = CaptionerModel(config, vocab).eval()
+    batch = make_batch(config, B=6)
+    memory = model.model.encode(batch)
+    predicted = predicted_tags(memory.tag_logits, config.tag_classes)
+    banned = model.banned_words(memory)
+    words = {w: vocab.id_of(w) for w in ("partially", "fully", "completely")}
+    for b, tags in enumerate(predicted):
+        barred = {w for w, i in words.items() if banned[b, i]}
+        assert barred == ({"fully", "completely"} if tags["quantity"] == "partially" else {"partially"})
+    for strategy in ("greedy", "beam"):
+        out = model.generate_ids(batch, strategy=strategy, beam_size=3)
+        for b in range(6):
+            assert not any(banned[b, t] for t in out.tokens[b].tolist())
+    # off by default, and only for keys whose words belong to no other key
+    assert CaptionerModel(tagged_config(vocab_size=len(vocab)), vocab).banned_words(memory) is None
+    with pytest.raises(ValueError, match="heads_decide"):
+        tagged_config(heads_decide=["color"])

@@ -27,6 +27,9 @@ class Backbone(StrEnum):
     CNN = "cnn"
 
 
+# Tag keys whose words decoding can take from the tag heads (their words belong to no other key).
+HEADS_DECIDE_KEYS = frozenset({"quantity"})
+
 # Feature width of the frozen backbone's regions (EfficientNet-Lite0 head conv).
 EFFICIENTNET_LITE0_DIM = 1280
 
@@ -81,6 +84,8 @@ class CaptionerConfig(ModelConfig):
         tag_trace_probe: Whether the tag heads add a softmax regression on the whole standardised trace
             (and its max and min over time) to their logits. Only with joints.
         tag_classes: ``{tag key: values}`` of the training set, filled in by ``robodesc.train``.
+        heads_decide: Tag keys whose words decoding takes from the tag heads (decoding only, no effect on
+            training): the words of every other value of the key are barred. Supported: "quantity".
     """
 
     # "both" | "control" | "image"
@@ -125,6 +130,8 @@ class CaptionerConfig(ModelConfig):
     tag_trace_probe: bool = True
     # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
     tag_classes: dict[str, list[str]] | None = None
+    # Tag keys whose words decoding takes from the tag heads ("quantity"); decoding only.
+    heads_decide: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         try:
@@ -140,6 +147,10 @@ class CaptionerConfig(ModelConfig):
                 f"`backbone` must be one of {[b.value for b in Backbone]}. Got {self.backbone!r}."
             ) from None
         self.cnn_channels = tuple(self.cnn_channels)  # JSON gives a list back
+        self.heads_decide = tuple(self.heads_decide)
+        unknown = set(self.heads_decide) - HEADS_DECIDE_KEYS
+        if unknown:
+            raise ValueError(f"`heads_decide` supports {sorted(HEADS_DECIDE_KEYS)}. Got {sorted(unknown)}.")
         for name in (
             "hidden",
             "embed_dim",

@@ -219,6 +219,7 @@ class EncoderMemory:
         tag_values: (B, K, H) soft embeddings of the tag heads' predictions, or None without tag heads.
         tag_keys: (B, K, H) their attention keys, or None.
         tag_logits: Per tag key (B, n_k) logits of the tag heads (for their loss), or None.
+        banned: (B, V) True for the words decoding must not write (``heads_decide``), or None.
     """
 
     init_hidden: Tensor
@@ -229,6 +230,7 @@ class EncoderMemory:
     tag_values: Tensor | None = None
     tag_keys: Tensor | None = None
     tag_logits: list[Tensor] | None = None
+    banned: Tensor | None = None
 
     def repeat_interleave(self, repeats: int) -> EncoderMemory:
         """Repeat every example ``repeats`` times along the batch (for beams): B -> B * repeats."""
@@ -451,7 +453,33 @@ class CaptionerModel(RobodescModel):
         hidden, image_weights = self.model.decode_step(emb, hidden, memory)
         logits = self.model.logits(hidden).float()  # (N, V)
         logits[:, [PAD_ID, SOS_ID]] = float("-inf")
+        if memory.banned is not None:
+            logits = logits.masked_fill(memory.banned, float("-inf"))
         return logits.log_softmax(dim=-1), hidden, image_weights
+
+    def banned_words(self, memory: EncoderMemory) -> Tensor | None:
+        """(B, V) words decoding must not write (None without ``config.heads_decide`` keys).
+
+        For each key of ``config.heads_decide``, the words of every value the tag heads did not predict
+        (Pour's "fully"/"completely"/"entirely" when they say partially).
+        """
+        keys = self.config.heads_decide
+        if not keys or memory.tag_logits is None:
+            return None
+        if self.vocab is None:
+            raise ValueError("`heads_decide` needs the model's vocabulary (none is attached).")
+        from dataset_builder.language.lexicon import QUANTITY_TERMS
+
+        terms = {"quantity": QUANTITY_TERMS}
+        banned = torch.zeros(memory.init_hidden.shape[0], self.config.vocab_size, dtype=torch.bool)
+        predicted = predicted_tags(memory.tag_logits, self.config.tag_classes)
+        for key in keys:
+            for b, tags in enumerate(predicted):
+                for value, words in terms[key].items():
+                    if value != tags.get(key):
+                        ids = [self.vocab.id_of(w) for w in words if w in self.vocab]
+                        banned[b, ids] = True
+        return banned.to(memory.init_hidden.device)
 
     @torch.no_grad()
     def generate_ids(
@@ -481,6 +509,7 @@ class CaptionerModel(RobodescModel):
         strategy, max_len, beam_size = decode_args(strategy, max_len, beam_size, self.config)
         check_batch_keys(batch, self.config.input_keys, f"CaptionerModel({self.config.modality.value})")
         memory = self.model.encode(batch)
+        memory.banned = self.banned_words(memory)
         keep_attention = return_attention and self.config.uses_images
         if strategy == DecodeStrategy.GREEDY:
             return self._greedy(memory, max_len - 1, keep_attention)
