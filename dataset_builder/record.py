@@ -538,10 +538,13 @@ def _record(cfg: RecordConfig, progress: bool, worlds, stop: Callable[[], bool] 
             bar.set_postfix(success=rates)
     finally:
         bar.close()
+        # The slots done are on record before the files are closed: killed in between, the dataset is
+        # unreadable (moved aside and re-recorded, or refused) rather than readable with a stale next slot,
+        # whose rerun recorded the last episode a second time.
+        write_provenance(summary.root, cfg, episodes_done=ds.meta.total_episodes, next_slot=next_slot)
         ds.finalize()
         if own_worlds:
             worlds.close()
-        write_provenance(summary.root, cfg, episodes_done=ds.meta.total_episodes, next_slot=next_slot)
     write_task_aug_rows(summary.root)
     write_dataset_card(summary.root)
     summary.wall_s = time.perf_counter() - t0

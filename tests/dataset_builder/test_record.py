@@ -114,6 +114,29 @@ def test_stop_ends_at_a_slot_and_a_rerun_continues(tmp_path):
     assert seeds == [cfg.slot_seed(0), cfg.slot_seed(1)]
 
 
+def test_a_kill_while_closing_the_files_never_records_a_slot_twice(tmp_path, monkeypatch):
+    """The slots done are on record before the files are closed (killed in between, the old order left a
+    readable dataset with a stale next slot, and the rerun recorded its last episode again)."""
+    from lerobot.datasets import LeRobotDataset
+
+    cfg = RecordConfig(tasks="pick", episodes=1, root=str(tmp_path / "ds"), seed=3, fps=10)
+
+    def killed(self):
+        raise KeyboardInterrupt  # the process dies while closing the files
+
+    monkeypatch.setattr(LeRobotDataset, "finalize", killed)
+    with pytest.raises(KeyboardInterrupt):
+        record(cfg, progress=False)
+    monkeypatch.undo()
+    prov = json.loads((cfg.dataset_root() / "meta" / F.PROVENANCE_FILE).read_text())
+    assert prov["next_slot"] == cfg.slots().stop
+    try:
+        again = sum(record(cfg, progress=False).recorded.values())
+    except RecordError:  # unreadable files: refused, nothing written twice
+        again = 0
+    assert again == 0
+
+
 def test_a_second_recorder_of_the_same_root_is_refused(tmp_path):
     cfg = RecordConfig(tasks="pick", episodes=1, root=str(tmp_path / "ds"), fps=10)
     with root_lock(cfg.dataset_root()), pytest.raises(RecordError, match="another recorder is writing"):
