@@ -29,32 +29,22 @@ def main() -> None:
     args = p.parse_args()
 
     import torch
-    from torch.utils.data import DataLoader
 
-    from robodesc.data.dataset import collate, to_device
     from robodesc.data.episodes import DatasetConfig
-    from robodesc.evaluate import eval_dataset, load_checkpoint
-    from robodesc.models.tag_head import SKIPPED_KEYS, head_accuracy
+    from robodesc.evaluate import eval_dataset, load_checkpoint, predict_head_tags
+    from robodesc.models.tag_head import head_accuracy, head_all
 
     torch.set_num_threads(args.threads)
     model, train_config = load_checkpoint(args.checkpoint)
-    if not getattr(model.config, "uses_tag_head", False):
-        raise SystemExit(f"{args.checkpoint} has no tag heads (model.tag_head off or no tag classes).")
     ds = eval_dataset(model, train_config, DatasetConfig(root=args.test), None, progress=False)
-    predicted = []
-    with torch.no_grad():
-        for batch in DataLoader(ds, batch_size=64, collate_fn=collate):
-            predicted += model.predict_tags(to_device(batch, "cpu"))
-    truth = [json.loads(ds.index.tags[i]) for i, _ in ds.samples]
+    predicted = predict_head_tags(model, ds)
+    if predicted is None:
+        raise SystemExit(f"{args.checkpoint} has no tag heads (model.tag_head off or no tag classes).")
+    truth = [ds.index.tags[i] for i, _ in ds.samples]
     print(json.dumps({k: round(v, 2) for k, v in head_accuracy(predicted, truth).items()}))
-    right: dict[str, list[bool]] = {}
-    for pred, tags in zip(predicted, truth, strict=True):
-        ok = all(pred.get(k) == str(v) for k, v in tags.items() if k not in SKIPPED_KEYS)
-        right.setdefault(tags.get("task", "-"), []).append(ok)
-    n = sum(len(v) for v in right.values())
-    per_task = {t: round(100.0 * sum(v) / len(v), 2) for t, v in sorted(right.items())}
-    print(f"per_task={json.dumps(per_task)}")
-    print(f"head_all={100.0 * sum(sum(v) for v in right.values()) / n:.2f}")
+    overall, per_task = head_all(predicted, truth)
+    print(f"per_task={json.dumps({t: round(v, 2) for t, v in per_task.items()})}")
+    print(f"head_all={overall:.2f}")
 
 
 if __name__ == "__main__":

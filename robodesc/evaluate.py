@@ -47,6 +47,7 @@ from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS, TAG_METRIC_NAMES, com
 from robodesc.metrics.tags import per_item_correctness, per_task_metrics
 from robodesc.models import MODELS, RobodescModel
 from robodesc.models.base import CHECKPOINT_FORMAT_KEY
+from robodesc.models.captioner.configuration_captioner import HEADS_DECIDE_KEYS
 from robodesc.models.tag_head import head_accuracy
 
 logger = logging.getLogger(__name__)
@@ -135,6 +136,9 @@ class EvalConfig:
                 raise ValueError(f"`{name}` must be >= 1 or None. Got {getattr(self, name)!r}.")
         if self.n_examples < 0:
             raise ValueError(f"`n_examples` must be >= 0. Got {self.n_examples!r}.")
+        unknown = set(self.heads_decide) - HEADS_DECIDE_KEYS
+        if unknown:
+            raise ValueError(f"`heads_decide` supports {sorted(HEADS_DECIDE_KEYS)}. Got {sorted(unknown)}.")
         if self.device not in ("cpu", "cuda"):
             raise ValueError(f"`device` must be 'cpu' or 'cuda'. Got {self.device!r}.")
 
@@ -249,8 +253,10 @@ def predict(
 
 
 @torch.no_grad()
-def tag_head_accuracy(model: RobodescModel, dataset: CaptionDataset, batch_size: int = 64) -> dict | None:
-    """Per tag key, percent of episodes the model's tag heads name right (None without tag heads)."""
+def predict_head_tags(
+    model: RobodescModel, dataset: CaptionDataset, batch_size: int = 64
+) -> list[dict] | None:
+    """The tag heads' answer per item of ``dataset`` (None for a model without tag heads)."""
     if not getattr(model.config, "uses_tag_head", False):
         return None
     model.eval()
@@ -258,6 +264,14 @@ def tag_head_accuracy(model: RobodescModel, dataset: CaptionDataset, batch_size:
     predicted: list[dict[str, str]] = []
     for batch in DataLoader(dataset, batch_size=batch_size, collate_fn=collate):
         predicted += model.predict_tags(to_device(batch, device))
+    return predicted
+
+
+def tag_head_accuracy(model: RobodescModel, dataset: CaptionDataset, batch_size: int = 64) -> dict | None:
+    """Per tag key, percent of episodes the model's tag heads name right (None without tag heads)."""
+    predicted = predict_head_tags(model, dataset, batch_size)
+    if predicted is None:
+        return None
     return head_accuracy(predicted, [dataset.index.tags[i] for i, _ in dataset.samples])
 
 
@@ -376,11 +390,7 @@ def evaluate(cfg: EvalConfig) -> dict:
             raise CheckpointError(
                 f"--heads_decide needs a captioner with tag heads; {cfg.checkpoint} has none."
             )
-        try:
-            model.config.heads_decide = tuple(cfg.heads_decide)
-            model.config.__post_init__()
-        except ValueError as e:
-            raise ValueError(f"--heads_decide: {e}") from None
+        model.config.heads_decide = tuple(cfg.heads_decide)  # decoding only: the weights are unchanged
     dataset = eval_dataset(model, train_config, cfg.dataset, cfg.max_episodes, cfg.progress)
     predictions = predict(model, dataset, cfg.strategy, cfg.batch_size, cfg.beam_size, cfg.progress)
     tags = [dataset.index.tags[i] for i, _ in dataset.samples]
@@ -435,8 +445,11 @@ def evaluate(cfg: EvalConfig) -> dict:
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.evaluate --help``)."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    cfg = draccus.parse(EvalConfig, args=argv)
     try:
+        try:
+            cfg = draccus.parse(EvalConfig, args=argv)
+        except draccus.utils.ParsingError as e:  # our own validation errors, not draccus' wrapper
+            raise (e.__cause__ if isinstance(e.__cause__, ValueError) else ValueError(str(e))) from None
         results = evaluate(cfg)
     except (CheckpointError, ValueError, FileNotFoundError) as e:
         logger.error("%s", e)

@@ -11,8 +11,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 (lerobot's video encoder): errors only
-# llvmpipe rasterises in the calling thread: its worker threads only add hand-offs at 128 px beside
-# parallel recorders (a frame 35-47 ms with 0 vs 47-56 ms with 1 thread on the loaded 2-core machine;
-# the pixels are identical)
+# llvmpipe rasterises in the calling thread: at 128 px its worker threads only add hand-offs beside
+# parallel recorders (the pixels are identical either way)
 os.environ.setdefault("LP_NUM_THREADS", "0")
 logging.getLogger("robosuite_logs").addFilter(lambda r: r.levelno >= logging.ERROR)

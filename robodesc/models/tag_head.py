@@ -215,3 +215,21 @@ def head_accuracy(
             seen[key] = seen.get(key, 0) + 1
             right[key] = right.get(key, 0) + int(pred[key] == str(value))
     return {key: 100.0 * right[key] / seen[key] for key in sorted(seen)}
+
+
+def head_all(
+    predicted: Sequence[Mapping[str, str]], truth: Sequence[str | Mapping[str, str]]
+) -> tuple[float, dict[str, float]]:
+    """The thesis' "all" metric of the heads: percent of episodes with every tag of their task named right.
+
+    Returns:
+        The percent over all episodes and per task (by the episodes' ``task`` tag).
+    """
+    right: dict[str, list[bool]] = {}
+    for pred, t in zip(predicted, truth, strict=True):
+        tags = _as_dict(t)
+        ok = all(pred.get(k) == str(v) for k, v in tags.items() if k not in SKIPPED_KEYS)
+        right.setdefault(str(tags.get("task", "-")), []).append(ok)
+    n = sum(len(v) for v in right.values())
+    per_task = {task: 100.0 * sum(v) / len(v) for task, v in sorted(right.items())}
+    return 100.0 * sum(sum(v) for v in right.values()) / max(n, 1), per_task

@@ -13,6 +13,7 @@ from robodesc.models.tag_head import (
     TagHead,
     encode_tag_targets,
     head_accuracy,
+    head_all,
     predicted_tags,
     tag_classes_of,
     tag_loss,
@@ -203,6 +204,13 @@ def test_head_accuracy_counts_each_key_over_the_episodes_that_have_it():
     assert acc["agent"] == 100.0  # both left
     assert acc["quantity"] == 0.0  # only the Pour episode counts, and it was partial
     assert acc["object"] == 100.0 and "task" not in acc
+
+
+def test_head_all_needs_every_tag_of_the_task_right():
+    predicted = [dict(PICK), {**POUR, "quantity": "partially"}, dict(POUR_PARTIAL)]
+    overall, per_task = head_all(predicted, [json.dumps(PICK), POUR, POUR_PARTIAL])
+    assert per_task == {"pick": 100.0, "pour": 50.0}
+    assert overall == pytest.approx(200.0 / 3)
 
 
 def test_predict_tags_is_none_without_heads():

@@ -470,15 +470,17 @@ class CaptionerModel(RobodescModel):
             raise ValueError("`heads_decide` needs the model's vocabulary (none is attached).")
         from dataset_builder.language.lexicon import QUANTITY_TERMS
 
-        terms = {"quantity": QUANTITY_TERMS}
+        terms = {"quantity": QUANTITY_TERMS}  # one per key of HEADS_DECIDE_KEYS
         banned = torch.zeros(memory.init_hidden.shape[0], self.config.vocab_size, dtype=torch.bool)
         predicted = predicted_tags(memory.tag_logits, self.config.tag_classes)
         for key in keys:
+            ids = {
+                v: [self.vocab.id_of(w) for w in words if w in self.vocab] for v, words in terms[key].items()
+            }
             for b, tags in enumerate(predicted):
-                for value, words in terms[key].items():
+                for value, value_ids in ids.items():
                     if value != tags.get(key):
-                        ids = [self.vocab.id_of(w) for w in words if w in self.vocab]
-                        banned[b, ids] = True
+                        banned[b, value_ids] = True
         return banned.to(memory.init_hidden.device)
 
     @torch.no_grad()
