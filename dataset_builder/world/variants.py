@@ -11,7 +11,8 @@ dimensions of the world they run in (`World.shapes`), never the standard tables.
 
 Every variant stays within what the Robotiq85 (85 mm opening) and the experts allow:
 - container radius 28..38 mm (76 mm wide at most where grasped; Pour's 16 particles need a cavity of at
-  least 6 per layer, `pour_cavity`), height 11..19 cm (Exchange stacks two grippers on the object);
+  least 6 per layer, `pour_cavity`), height 11..19 cm (Exchange stacks two grippers on the object), and
+  solid up to `MIN_POUR_SOLID` under Pour's cavity (the bottle's neck and chamber do not scale);
 - bowls +-12 % in width, -25..+40 % in height; the jar body 28..36 mm radius; the saucepan 68..82 mm
   radius with its lid 7 mm wider (the lid still lands clear of the pan at `PLACE_DISTANCE`).
 """
@@ -28,10 +29,17 @@ from dataset_builder.world.objects import (
     JarShape,
     PanShape,
     SceneShapes,
+    pour_cavity,
 )
 
 RADIUS_RANGE = (0.028, 0.038)  # graspable containers (see the module docstring)
 HEIGHT_RANGE = (0.11, 0.19)
+# Pour's side grasp closes 60 mm above the bottom with pads ~15 mm tall each way: the solid lower body of a
+# Pour container (below its particle cavity) must reach this high. The bottle's neck and chamber do not
+# shrink with it: the short and wide bottles (solid up to 50 and 58 mm) were gripped on the chamber's thin
+# wall and flung away (object variation, Pour bottle 4/10). A variant too short gets taller by the missing
+# solid height.
+MIN_POUR_SOLID = 0.075
 
 
 @dataclass(frozen=True)
@@ -64,11 +72,13 @@ def make_variant(name: str, p: Proportions) -> SceneShapes:
     """The `SceneShapes` of variant `name`: the standard objects rescaled by `p`, clipped to safe ranges."""
     grasp = {}
     for obj, s in GRASP_SHAPES.items():
-        grasp[obj] = replace(
+        shape = replace(
             s,
             radius=_clip(s.radius * p.radius, RADIUS_RANGE),
             height=_clip(s.height * p.height, HEIGHT_RANGE),
         )
+        missing = MIN_POUR_SOLID - pour_cavity(shape)[1]
+        grasp[obj] = replace(shape, height=shape.height + missing) if missing > 0 else shape
     bowls = {b: (r * p.bowl_radius, h * p.bowl_height) for b, (r, h) in BOWL_SHAPES.items()}
     j = JarShape()
     jar_r = _clip(j.radius * p.jar_radius, (0.028, 0.036))

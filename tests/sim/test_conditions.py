@@ -96,8 +96,10 @@ def _height(world, task, spec) -> float:
 def test_every_variant_fits_the_gripper_and_holds_the_particles():
     from dataset_builder.tasks.pour import N_PARTICLES, PARTICLE_RADIUS, lattice_layer
     from dataset_builder.world.objects import pour_cavity
-    from dataset_builder.world.variants import VARIANTS
+    from dataset_builder.world.variants import MIN_POUR_SOLID, VARIANTS
+    from policies_free_scripts.pour import GRASP_HEIGHT
 
+    assert MIN_POUR_SOLID >= GRASP_HEIGHT + 0.015  # the pads reach ~15 mm above the grip site
     assert len(VARIANTS) >= 4
     for v in VARIANTS.values():
         for obj, shape in v.grasp.items():
@@ -107,6 +109,7 @@ def test_every_variant_fits_the_gripper_and_holds_the_particles():
             layers = -(-N_PARTICLES // len(layer))
             top = floor + layers * (2 * PARTICLE_RADIUS + 0.0008) + 0.0005
             assert top <= shape.height - shape.neck_height, (v.name, obj, layers)  # filled below the rim
+            assert floor >= MIN_POUR_SOLID - 1e-9, (v.name, obj)  # Pour grips the solid body
         assert 2 * v.jar.lid_radius <= 0.076
         assert v.pan.lid_radius > v.pan.radius
 
@@ -165,4 +168,14 @@ def test_a_world_of_the_wrong_variant_is_refused(pool):
 def test_pour_under_a_condition_succeeds(pool, condition):
     seed = _seed_with_variant(condition) if condition == "object_variation" else 0
     ep = _run(pool, Task.POUR, seed, condition)
+    assert ep.success, ep.reason
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "variant"), [(5, "wide"), (7, "short")])
+def test_pour_holds_the_wide_and_the_short_variant_bottle(pool, seed, variant):
+    """These bottles were flung away when the pads closed on their chamber wall (before MIN_POUR_SOLID)."""
+    assert draw_perturbation("object_variation", seed).variant == variant
+    ep = _run(pool, Task.POUR, seed, "object_variation")
+    assert ep.spec.object.value == "bottle"
     assert ep.success, ep.reason
