@@ -93,6 +93,8 @@ class RobodescModel(
 
     config_class: ClassVar[type[ModelConfig]]
     name: ClassVar[str]
+    # Config fields added after checkpoints were published, and the value that means "as trained then".
+    fields_absent_from_older_checkpoints: ClassVar[dict[str, Any]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -309,6 +311,8 @@ class RobodescModel(
         if isinstance(config, dict):
             # The mixin decodes `config` from its annotation, a string under postponed annotations.
             fields = {f.name for f in dataclasses.fields(cls.config_class)}
+            # A field added after a checkpoint was written loads as the model it was trained as.
+            config = {**cls.fields_absent_from_older_checkpoints, **config}
             model_kwargs["config"] = cls.config_class(**{k: v for k, v in config.items() if k in fields})
         tokenizer_file = resolve(TOKENIZER_FILE, required=False)
         if tokenizer_file is not None and "vocab" not in model_kwargs:

@@ -131,8 +131,8 @@ class TagHead(nn.Module):
         self.embeddings = nn.ModuleList(nn.Linear(n, hidden, bias=False) for n in sizes)
 
     def forward(
-        self, values: Tensor, init_hidden: Tensor, trace: Tensor | None = None
-    ) -> tuple[list[Tensor], Tensor]:
+        self, values: Tensor, init_hidden: Tensor, trace: Tensor | None = None, return_probe: bool = False
+    ) -> tuple[list[Tensor], Tensor] | tuple[list[Tensor], Tensor, list[Tensor] | None]:
         """Classify.
 
         Args:
@@ -140,9 +140,11 @@ class TagHead(nn.Module):
             init_hidden: (B, H) decoder start state.
             trace: (B, T, D) standardised joint trace, read by the trace reader and the trace probe
                 (required with either).
+            return_probe: Also return the trace probe's own logits per key (None without a probe), for
+                their own loss (``CaptionerConfig.tag_probe_loss``).
 
         Returns:
-            Logits per key [(B, n_k)] and the soft tag embeddings (B, K, H).
+            Logits per key [(B, n_k)] and the soft tag embeddings (B, K, H) (and the probe's logits).
 
         Raises:
             ValueError: If the head has a trace reader and ``trace`` is None.
@@ -158,6 +160,7 @@ class TagHead(nn.Module):
             pooled = pooled + self.reader["out"](states.max(dim=1).values)[:, None]  # (B, K, H)
         pooled = torch.tanh(pooled)  # (B, K, H)
         logits = [clf(pooled[:, k]) for k, clf in enumerate(self.classifiers)]
+        direct = None
         if self.probe is not None:
             features = torch.cat(
                 [trace.flatten(1), trace.amax(dim=1), trace.amin(dim=1)], dim=1
@@ -167,6 +170,8 @@ class TagHead(nn.Module):
         embedded = torch.stack(
             [emb(lg.softmax(dim=-1)) for lg, emb in zip(logits, self.embeddings, strict=True)], dim=1
         )  # (B, K, H)
+        if return_probe:
+            return logits, embedded, None if direct is None else list(direct)
         return logits, embedded
 
 

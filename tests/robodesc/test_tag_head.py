@@ -247,3 +247,99 @@ def test_heads_decide_bars_the_quantity_words_the_heads_did_not_pick():
     assert CaptionerModel(tagged_config(vocab_size=len(vocab)), vocab).banned_words(memory) is None
     with pytest.raises(ValueError, match="heads_decide"):
         tagged_config(heads_decide=["color"])
+
+
+def test_tag_copy_adds_the_heads_log_probabilities_to_the_words_when_the_gate_opens():
+    """Wiring: the gate open on quantity only, the two quantity words differ by log p(partially / fully)."""
+    from test_models_captioner import CAPTIONS
+
+    from robodesc.data.vocab import Vocabulary
+
+    vocab = Vocabulary.build([*CAPTIONS, "the red mug was fully poured"])
+    config = tagged_config(vocab_size=len(vocab), dropout=0.0)
+    assert config.tag_copy and not CaptionerConfig.preset("thesis").tag_copy
+    torch.manual_seed(0)
+    model = CaptionerModel(config, vocab).eval()
+    copy = model.model.tag_copy
+    keys, q = list(config.tag_classes), list(config.tag_classes).index("quantity")
+    values = config.tag_classes["quantity"]
+    with torch.no_grad():
+        for p in (*model.model.out.parameters(), *copy.parameters()):
+            p.zero_()
+        copy["gate"].bias.fill_(-30.0)
+        copy["gate"].bias[q] = 30.0
+        for v in ("partially", "fully"):
+            copy["words"][q].weight[vocab.id_of(v), values.index(v)] = 1.0
+    batch = make_batch(config, B=5)
+    memory = model.model.encode(batch)
+    assert memory.tag_words.shape == (5, len(keys), len(vocab))
+    log_p = memory.tag_logits[q].log_softmax(dim=-1)
+    want = log_p[:, values.index("partially")] - log_p[:, values.index("fully")]
+    tokens = torch.tensor([vocab.encode(CAPTIONS[i % 4], config.max_len, truncate=True) for i in range(5)])
+    teacher = model.model.teacher_forced_logits(tokens[:, :-1], memory)  # (B, L-1, V)
+    step, _, _ = model.step(tokens[:, 0], memory.init_hidden, memory)  # (B, V)
+    for got in (teacher[:, 3], step):
+        diff = got[:, vocab.id_of("partially")] - got[:, vocab.id_of("fully")]
+        assert torch.allclose(diff, want, atol=1e-4)
+    # closed gate: the heads reach no word
+    with torch.no_grad():
+        copy["gate"].bias[q] = -30.0
+    step, _, _ = model.step(tokens[:, 0], memory.init_hidden, memory)
+    assert step[:, vocab.id_of("partially")].sub(step[:, vocab.id_of("fully")]).abs().max() < 1e-4
+    assert CaptionerModel(tagged_config(tag_copy=False)).model.tag_copy is None
+    assert CaptionerModel(small_config()).model.tag_copy is None  # no heads, nothing to copy
+
+
+def test_image_dropout_zeroes_whole_examples_in_training_only():
+    torch.manual_seed(0)
+    config = tagged_config(image_dropout=0.5, dropout=0.0)
+    model = CaptionerModel(config, VOCAB)
+    batch = make_batch(config, B=200)
+
+    def zeroed(m: CaptionerModel) -> int:
+        with torch.no_grad():
+            values = m.model.encode(batch).image_values  # (B, R, H)
+        return int((values.flatten(1).abs().sum(dim=1) == 0).sum())
+
+    assert 70 <= zeroed(model.train()) <= 130
+    assert zeroed(model.eval()) == 0
+    with model.mc_dropout():
+        assert zeroed(model) == 0  # the stochastic forward pass keeps the images
+    image_only = CaptionerModel(tagged_config(modality="image", image_dropout=0.5, dropout=0.0), VOCAB)
+    assert zeroed(image_only.train()) == 0  # nothing else to read: never dropped
+    for bad in (-0.1, 1.0, True, "0.5"):
+        with pytest.raises(ValueError, match="image_dropout"):
+            tagged_config(image_dropout=bad)
+
+
+def test_checkpoint_from_before_tag_copy_loads_as_trained(tmp_path):
+    """A config.json without the fields added later (tag_copy, image_dropout) loads with them off."""
+    config = tagged_config(tag_copy=False)
+    model = CaptionerModel(config, VOCAB).eval()
+    model.save_pretrained(tmp_path / "old")
+    path = tmp_path / "old" / "config.json"
+    saved = json.loads(path.read_text())
+    del saved["tag_copy"], saved["image_dropout"]
+    path.write_text(json.dumps(saved))
+    loaded = CaptionerModel.from_pretrained(tmp_path / "old")
+    assert loaded.config.tag_copy is False and loaded.config.image_dropout == 0.0
+    batch = make_batch(config)
+    assert torch.equal(loaded.generate_ids(batch).tokens, model.generate_ids(batch).tokens)
+
+
+def test_probe_loss_is_the_probes_own_cross_entropy_added_to_the_tag_term():
+    config = tagged_config(dropout=0.0)
+    batch = {**make_batch(config), BATCH_TAGS: TAGS}
+    torch.manual_seed(0)
+    on = CaptionerModel(config, VOCAB)
+    off = CaptionerModel(tagged_config(dropout=0.0, tag_probe_loss=False), VOCAB)
+    off.load_state_dict(on.state_dict())
+    (loss_on, s_on), (loss_off, s_off) = on(batch), off(batch)
+    assert "probe_loss" not in s_off and {"probe_loss", "probe_acc"} <= set(s_on)
+    memory = on.model.encode(batch)
+    targets = encode_tag_targets(TAGS, config.tag_classes, torch.device("cpu"))
+    want, _ = tag_loss(memory.probe_logits, targets)
+    assert s_on["probe_loss"] == pytest.approx(float(want.detach()), rel=1e-5)
+    assert s_on["tag_loss"] == pytest.approx(s_off["tag_loss"] + s_on["probe_loss"], rel=1e-5)
+    assert float(loss_on.detach()) == pytest.approx(float(loss_off.detach()) + s_on["probe_loss"], rel=1e-5)
+    assert not CaptionerConfig.preset("thesis").tag_probe_loss

@@ -83,6 +83,23 @@ class CaptionerConfig(ModelConfig):
             0 leaves it out. Only with joints.
         tag_trace_probe: Whether the tag heads add a softmax regression on the whole standardised trace
             (and its max and min over time) to their logits. Only with joints.
+        tag_probe_loss: Our addition: the heads' trace probe also gets a loss of its own (its logits alone
+            against the tags, added to the tag loss). The probe is summed into logits that the image
+            path can already fit on the training frames: in the both row the heads then named Pour's
+            quantity right on 100% of the training episodes and 67.5% of the test ones, while the probe
+            alone, trained apart, reads it at 97.5% of the test episodes (``bench/joint_probe.py``).
+            Only with ``tag_trace_probe``.
+        tag_copy: Our addition: the heads' answers reach the output layer straight. Each key's
+            log-probabilities map linearly to word logits (``W_k log p_k``, learnt), and a gate read off the
+            decoder state (``sigmoid(W_g D_hidden)``, one value per key) says at each word which keys to
+            add. Through the attention alone the decoder wrote Pour's quantity at chance while the heads
+            named it (control row: heads 92.5%, sentences 47.5%), and the object of Pick at 80% beside the
+            heads' 96%. Only with tag heads; ``preset("thesis")`` turns it off.
+        image_dropout: Our addition: probability that an example's image regions are all zeroed in training
+            (modality dropout; never at inference or in the stochastic forward pass). With images the heads
+            learnt Pour's quantity from the training frames (100% on train, 72.5% on test, against 92.5% with
+            the trace alone): without the frames for a share of examples, the trace must carry what it can
+            tell. Only with ``modality == "both"``.
         tag_classes: ``{tag key: values}`` of the training set, filled in by ``robodesc.train``.
         heads_decide: Tag keys whose words decoding takes from the tag heads (decoding only, no effect on
             training): the words of every other value of the key are barred. Supported: "quantity".
@@ -128,6 +145,12 @@ class CaptionerConfig(ModelConfig):
     tag_trace_width: int = 64
     # Add a linear map of the whole standardised trace to the tag heads' logits.
     tag_trace_probe: bool = True
+    # Give the heads' trace probe a loss of its own beside that of the summed logits (not in the thesis).
+    tag_probe_loss: bool = True
+    # Heads' log-probabilities added to the word logits through a per-step gate (not in the thesis).
+    tag_copy: bool = True
+    # Probability of zeroing all image regions of a training example (modality dropout, not in the thesis).
+    image_dropout: float = 0.0
     # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
     tag_classes: dict[str, list[str]] | None = None
     # Tag keys whose words decoding takes from the tag heads ("quantity"); decoding only.
@@ -180,6 +203,9 @@ class CaptionerConfig(ModelConfig):
             raise ValueError(f"`tag_trace_width` must be an integer >= 0. Got {self.tag_trace_width!r}.")
         if self.tag_trace_width < 0:
             raise ValueError(f"`tag_trace_width` must be an integer >= 0. Got {self.tag_trace_width!r}.")
+        p = self.image_dropout
+        if isinstance(p, bool) or not isinstance(p, int | float) or not 0 <= p < 1:
+            raise ValueError(f"`image_dropout` must be a number in [0, 1). Got {self.image_dropout!r}.")
         w = self.tag_loss_weight
         if isinstance(w, bool) or not isinstance(w, int | float) or w < 0:
             raise ValueError(f"`tag_loss_weight` must be a number >= 0. Got {self.tag_loss_weight!r}.")
@@ -284,12 +310,15 @@ class CaptionerConfig(ModelConfig):
 
 PRESETS: dict[str, dict[str, object]] = {
     "cpu": {},
-    # The thesis' sizes, and none of our additions (trace summary, max-pooled joints, tag heads).
+    # The thesis' sizes, and none of our additions (trace summary, max-pooled joints, tag heads, copy, ...).
     "thesis": {
         "hidden": 1024,
         "n_joint_steps": 270,
         "trace_summary": False,
         "joint_max_pool": False,
         "tag_head": False,
+        "tag_copy": False,
+        "tag_probe_loss": False,
+        "image_dropout": 0.0,
     },
 }

@@ -14,6 +14,8 @@ Data flow (B batch, R regions, T joint steps, H hidden, E word embedding, L toke
         (tag heads, ours: C_t = attn(D_hidden, tag keys, T_e) joins the set; see models/tag_head.py)
         D_hidden = GRUCell([embed(w_{t-1}), C_final], D_hidden)     eq. 3.9, D_hidden_0 = J_hidden
         logits_t = Linear(dropout(D_hidden))                         (B, V)
+        (tag_copy, ours: logits_t += sum_k sigmoid(W_g D_hidden)_k W_k log p_k, the heads' answers)
+    image_dropout (ours, training only): all regions of an example zeroed with that probability
 
 The key projections ``I_e W_k + b_k`` and ``J_e W_k + b_k`` do not depend on the decoder state, so they are
 computed once per sequence (``Captioner.encode``) and reused at every step, by training, greedy and beam
@@ -27,7 +29,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Literal, overload
+from typing import Any, ClassVar, Literal, overload
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -49,6 +51,9 @@ from robodesc.models.normalize import JointNormalizer
 from robodesc.models.tag_head import TagHead, encode_tag_targets, predicted_tags, tag_loss
 
 logger = logging.getLogger(__name__)
+
+# Log-probabilities of the heads' answers are clamped here before ``tag_copy`` maps them to word logits.
+LOG_PROB_FLOOR = 10.0
 
 
 # ----------------------------------------------------------------------------------------------- blocks
@@ -219,6 +224,8 @@ class EncoderMemory:
         tag_values: (B, K, H) soft embeddings of the tag heads' predictions, or None without tag heads.
         tag_keys: (B, K, H) their attention keys, or None.
         tag_logits: Per tag key (B, n_k) logits of the tag heads (for their loss), or None.
+        tag_words: (B, K, V) word logits of each key's answer (``tag_copy``), or None.
+        probe_logits: Per tag key (B, n_k) logits of the heads' trace probe alone (``tag_probe_loss``).
         banned: (B, V) True for the words decoding must not write (``heads_decide``), or None.
     """
 
@@ -230,6 +237,8 @@ class EncoderMemory:
     tag_values: Tensor | None = None
     tag_keys: Tensor | None = None
     tag_logits: list[Tensor] | None = None
+    tag_words: Tensor | None = None
+    probe_logits: list[Tensor] | None = None
     banned: Tensor | None = None
 
     def repeat_interleave(self, repeats: int) -> EncoderMemory:
@@ -270,6 +279,19 @@ class Captioner(nn.Module):
             else None
         )
         self.tag_attention = AdditiveAttention(H) if config.uses_tag_head else None
+        self.tag_copy = (
+            nn.ModuleDict(
+                {
+                    "gate": nn.Linear(H, len(config.tag_classes)),
+                    "words": nn.ModuleList(
+                        nn.Linear(len(values), config.vocab_size, bias=False)
+                        for values in config.tag_classes.values()
+                    ),
+                }
+            )
+            if config.uses_tag_head and config.tag_copy
+            else None
+        )
         n_contexts = int(config.uses_images) + int(config.uses_joints) + int(config.uses_tag_head)
         self.fusion = ContextSelfAttention(H) if n_contexts > 1 else None
         # Image-only has no J_hidden to start the decoder from (see CaptionerConfig.modality).
@@ -284,6 +306,9 @@ class Captioner(nn.Module):
         memory = {}
         if self.image_encoder is not None:
             image_values = self.image_encoder(batch)  # (B, R, H)
+            if self.training and self.config.image_dropout > 0 and self.joint_encoder is not None:
+                keep = torch.rand(image_values.shape[0], 1, 1, device=image_values.device)
+                image_values = image_values * (keep >= self.config.image_dropout)  # whole examples zeroed
             memory["image_values"] = image_values
             memory["image_keys"] = self.image_attention.project_keys(image_values)  # (B, R, H)
         if self.joint_encoder is not None:
@@ -298,11 +323,23 @@ class Captioner(nn.Module):
                 [memory[k] for k in ("image_values", "joint_values") if k in memory], dim=1
             )  # (B, R + T, H)
             trace = self.joint_encoder.norm(batch[BATCH_JOINTS]) if self.joint_encoder is not None else None
-            logits, tag_values = self.tag_head(values, memory["init_hidden"], trace)  # [(B, n_k)], (B, K, H)
+            logits, tag_values, probe = self.tag_head(
+                values, memory["init_hidden"], trace, return_probe=True
+            )  # [(B, n_k)], (B, K, H), [(B, n_k)] or None
             memory["tag_logits"] = logits
+            if self.config.tag_probe_loss:
+                memory["probe_logits"] = probe
             memory["tag_values"] = tag_values
             memory["tag_keys"] = self.tag_attention.project_keys(tag_values)  # (B, K, H)
             memory["init_hidden"] = memory["init_hidden"] + tag_values.mean(dim=1)
+            if self.tag_copy is not None:
+                memory["tag_words"] = torch.stack(
+                    [
+                        words(lg.float().log_softmax(dim=-1).clamp(min=-LOG_PROB_FLOOR))
+                        for lg, words in zip(logits, self.tag_copy["words"], strict=True)
+                    ],
+                    dim=1,
+                )  # (B, K, V)
         return EncoderMemory(**memory)
 
     def decode_step(self, emb: Tensor, hidden: Tensor, memory: EncoderMemory) -> tuple[Tensor, Tensor | None]:
@@ -335,9 +372,19 @@ class Captioner(nn.Module):
             context = contexts[0]
         return self.cell(torch.cat([emb, context], dim=-1), hidden), image_weights  # (N, H)
 
-    def logits(self, hidden: Tensor) -> Tensor:
-        """Output layer: (..., H) decoder states -> (..., V) logits."""
-        return self.out(self.dropout(hidden))
+    def logits(self, hidden: Tensor, memory: EncoderMemory) -> Tensor:
+        """Output layer: (N, H) or (N, L, H) decoder states -> (N, V) or (N, L, V) logits.
+
+        With ``tag_copy`` the gated word logits of the heads' answers are added:
+        ``sum_k sigmoid(W_g D_hidden)_k W_k log p_k``.
+        """
+        logits = self.out(self.dropout(hidden))
+        if memory.tag_words is None:
+            return logits
+        gate = torch.sigmoid(self.tag_copy["gate"](hidden))  # (N, K) or (N, L, K)
+        if hidden.dim() == 2:
+            return logits + torch.einsum("nk,nkv->nv", gate, memory.tag_words)
+        return logits + torch.einsum("nlk,nkv->nlv", gate, memory.tag_words)
 
     def teacher_forced_logits(self, inputs: Tensor, memory: EncoderMemory) -> Tensor:
         """Run the decoder over given input tokens (teacher forcing).
@@ -355,7 +402,7 @@ class Captioner(nn.Module):
         for t in range(inputs.shape[1]):
             hidden, _ = self.decode_step(emb[:, t], hidden, memory)
             states.append(hidden)
-        return self.logits(torch.stack(states, dim=1))  # (B, L, H) -> (B, L, V)
+        return self.logits(torch.stack(states, dim=1), memory)  # (B, L, H) -> (B, L, V)
 
 
 # ---------------------------------------------------------------------------------------------- outputs
@@ -393,6 +440,11 @@ class CaptionerModel(RobodescModel):
 
     config_class = CaptionerConfig
     name = "captioner"
+    fields_absent_from_older_checkpoints: ClassVar[dict[str, Any]] = {
+        "tag_copy": False,
+        "tag_probe_loss": False,
+        "image_dropout": 0.0,
+    }
 
     def __init__(self, config: CaptionerConfig, vocab: Vocabulary | None = None) -> None:
         super().__init__(config, vocab)  # checks len(vocab) == config.vocab_size
@@ -423,6 +475,15 @@ class CaptionerModel(RobodescModel):
             return loss, scalars
         targets = encode_tag_targets(batch[BATCH_TAGS], self.config.tag_classes, tokens.device)  # (B, K)
         t_loss, t_scalars = tag_loss(memory.tag_logits, targets)
+        if memory.probe_logits is not None:
+            p_loss, p_scalars = tag_loss(memory.probe_logits, targets)
+            t_loss = t_loss + p_loss
+            t_scalars = {
+                **t_scalars,
+                "tag_loss": float(t_loss.detach()),  # heads + probe: the term the weight scales
+                "probe_loss": p_scalars["tag_loss"],
+                "probe_acc": p_scalars["tag_acc"],
+            }
         loss = loss + self.config.tag_loss_weight * t_loss
         return loss, {**scalars, "caption_loss": scalars["loss"], "loss": float(loss.detach()), **t_scalars}
 
@@ -451,7 +512,7 @@ class CaptionerModel(RobodescModel):
         """
         emb = self.model.dropout(self.model.embedding(tokens))  # (N, E)
         hidden, image_weights = self.model.decode_step(emb, hidden, memory)
-        logits = self.model.logits(hidden).float()  # (N, V)
+        logits = self.model.logits(hidden, memory).float()  # (N, V)
         logits[:, [PAD_ID, SOS_ID]] = float("-inf")
         if memory.banned is not None:
             logits = logits.masked_fill(memory.banned, float("-inf"))
