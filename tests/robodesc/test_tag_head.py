@@ -328,11 +328,11 @@ def test_checkpoint_from_before_tag_copy_loads_as_trained(tmp_path):
 
 
 def test_probe_loss_is_the_probes_own_cross_entropy_added_to_the_tag_term():
-    config = tagged_config(dropout=0.0)
+    config = tagged_config(dropout=0.0, image_dropout=0.0)
     batch = {**make_batch(config), BATCH_TAGS: TAGS}
     torch.manual_seed(0)
     on = CaptionerModel(config, VOCAB)
-    off = CaptionerModel(tagged_config(dropout=0.0, tag_probe_loss=False), VOCAB)
+    off = CaptionerModel(tagged_config(dropout=0.0, image_dropout=0.0, tag_probe_loss=False), VOCAB)
     off.load_state_dict(on.state_dict())
     (loss_on, s_on), (loss_off, s_off) = on(batch), off(batch)
     assert "probe_loss" not in s_off and {"probe_loss", "probe_acc"} <= set(s_on)

@@ -150,7 +150,7 @@ class CaptionerConfig(ModelConfig):
     # Heads' log-probabilities added to the word logits through a per-step gate (not in the thesis).
     tag_copy: bool = True
     # Probability of zeroing all image regions of a training example (modality dropout, not in the thesis).
-    image_dropout: float = 0.0
+    image_dropout: float = 0.3
     # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
     tag_classes: dict[str, list[str]] | None = None
     # Tag keys whose words decoding takes from the tag heads ("quantity"); decoding only.
