@@ -30,7 +30,12 @@ ARCHITECTURES = {
         "The thesis captioner (Kalirathinam 2021, chapter 3): start/end image region features → dense+ReLU; "
         "joint trace → dense+ReLU → GRU; additive attention from the decoder state to the image regions and "
         "to the joint steps, additive self-attention over the two context vectors; a GRU decoder started "
-        "from the joint GRU's last state; teacher forcing, beam search."
+        "from the joint GRU's last state; teacher forcing, beam search. Our additions, each a config field "
+        "below (all off in the thesis preset): a linear summary and the max-pool of the joint trace "
+        "(`trace_summary`, `joint_max_pool`); auxiliary tag heads the decoder attends to (`tag_head`), whose "
+        "answers a per-word gate adds to the word logits (`tag_copy`) and whose trace probe has a loss of "
+        "its own (`tag_probe_loss`); all image regions of a training example zeroed at random "
+        "(`image_dropout`)."
     ),
     "m2t": (
         "Meshed-Memory Transformer baseline (Cornia et al., CVPR 2020), re-implemented on "

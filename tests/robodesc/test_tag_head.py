@@ -343,3 +343,27 @@ def test_probe_loss_is_the_probes_own_cross_entropy_added_to_the_tag_term():
     assert s_on["tag_loss"] == pytest.approx(s_off["tag_loss"] + s_on["probe_loss"], rel=1e-5)
     assert float(loss_on.detach()) == pytest.approx(float(loss_off.detach()) + s_on["probe_loss"], rel=1e-5)
     assert not CaptionerConfig.preset("thesis").tag_probe_loss
+
+
+def test_tag_copy_starts_from_each_values_own_words():
+    from test_models_captioner import CAPTIONS
+
+    from robodesc.data.vocab import Vocabulary
+    from robodesc.models.captioner.modeling_captioner import tag_value_words
+
+    assert tag_value_words("object2", "big circular bowl") == {"big", "large", "circular", "round", "bowl"}
+    assert tag_value_words("quantity", "fully") == {"fully", "completely", "entirely"}
+    vocab = Vocabulary.build([*CAPTIONS, "the red mug was fully poured"])
+    config = tagged_config(vocab_size=len(vocab), tag_copy_init=True)
+    keys = list(config.tag_classes)
+    words = CaptionerModel(config, vocab).model.tag_copy["words"]
+    agent, quantity = words[keys.index("agent")].weight, words[keys.index("quantity")].weight  # (V, n_k)
+    left = config.tag_classes["agent"].index("left robot")
+    full, partial = (config.tag_classes["quantity"].index(v) for v in ("fully", "partially"))
+    assert agent[vocab.id_of("left"), left] == 1.0 and agent[vocab.id_of("right"), left] == 0.0
+    assert not agent[vocab.id_of("robot")].any()  # in every agent value: left to the decoder
+    assert quantity[vocab.id_of("fully"), full] == 1.0 and quantity[vocab.id_of("partially"), partial] == 1.0
+    assert quantity.sum() == 2.0  # no other word of the vocabulary names a quantity
+    torch.manual_seed(0)
+    random = CaptionerModel(tagged_config(vocab_size=len(vocab)), vocab)  # the default
+    assert (random.model.tag_copy["words"][keys.index("quantity")].weight != 0).float().mean() > 0.9

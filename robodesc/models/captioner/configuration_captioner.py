@@ -95,6 +95,13 @@ class CaptionerConfig(ModelConfig):
             add. Through the attention alone the decoder wrote Pour's quantity at chance while the heads
             named it (control row: heads 92.5%, sentences 47.5%), and the object of Pick at 80% beside the
             heads' 96%. Only with tag heads; ``preset("thesis")`` turns it off.
+        tag_copy_init: Start ``tag_copy``'s word maps at "each value's own words get its log-probability"
+            (words shared by several values of a key at 0) instead of at random; needs the vocabulary.
+            Initialisation only: no effect on a trained model. Off by default: measured on the v3 data
+            (both row, 1,800 steps, greedy on test) it named Pick's and Exchange's object better (87.5 and
+            90% All, against 82.5 and 85%) but wrote the bowl's colour for the poured container's and back
+            (colour words belong to both Pour colour keys, and every key's head answers for every episode):
+            Pour 35% All against 82.5%.
         image_dropout: Our addition: probability that an example's image regions are all zeroed in training
             (modality dropout; never at inference or in the stochastic forward pass). With images the heads
             learnt Pour's quantity from the training frames (100% on train, 72.5% on test, against 92.5% with
@@ -149,6 +156,8 @@ class CaptionerConfig(ModelConfig):
     tag_probe_loss: bool = True
     # Heads' log-probabilities added to the word logits through a per-step gate (not in the thesis).
     tag_copy: bool = True
+    # Initialise tag_copy's word maps from the values' own words (else at random; see the docstring).
+    tag_copy_init: bool = False
     # Probability of zeroing all image regions of a training example (modality dropout, not in the thesis).
     image_dropout: float = 0.3
     # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
@@ -318,6 +327,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "joint_max_pool": False,
         "tag_head": False,
         "tag_copy": False,
+        "tag_copy_init": False,
         "tag_probe_loss": False,
         "image_dropout": 0.0,
     },

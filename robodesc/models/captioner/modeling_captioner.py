@@ -52,6 +52,19 @@ from robodesc.models.tag_head import TagHead, encode_tag_targets, predicted_tags
 
 logger = logging.getLogger(__name__)
 
+
+def tag_value_words(key: str, value: str) -> set[str]:
+    """Words that may name tag ``value`` in a sentence: its own words and the lexicon's synonyms."""
+    from dataset_builder.language.lexicon import BOWL_SHAPES, BOWL_SIZES, OBJECT_TERMS, QUANTITY_TERMS
+
+    words = set(value.split())
+    for table in (QUANTITY_TERMS, OBJECT_TERMS, BOWL_SIZES, BOWL_SHAPES):
+        for part in (value, *value.split()):
+            for term in table.get(part, ()):
+                words.update(term.split())
+    return words
+
+
 # Log-probabilities of the heads' answers are clamped here before ``tag_copy`` maps them to word logits.
 LOG_PROB_FLOOR = 10.0
 
@@ -442,6 +455,7 @@ class CaptionerModel(RobodescModel):
     name = "captioner"
     fields_absent_from_older_checkpoints: ClassVar[dict[str, Any]] = {
         "tag_copy": False,
+        "tag_copy_init": False,
         "tag_probe_loss": False,
         "image_dropout": 0.0,
     }
@@ -449,6 +463,29 @@ class CaptionerModel(RobodescModel):
     def __init__(self, config: CaptionerConfig, vocab: Vocabulary | None = None) -> None:
         super().__init__(config, vocab)  # checks len(vocab) == config.vocab_size
         self.model = Captioner(config)
+        if self.model.tag_copy is not None and vocab is not None and config.tag_copy_init:
+            self._init_tag_copy(vocab)
+
+    @torch.no_grad()
+    def _init_tag_copy(self, vocab: Vocabulary) -> None:
+        """Start each key's word map at "a value's own words get its log-probability" (``tag_copy_init``).
+
+        ``W_k[w, j] = 1`` for every word ``w`` of value ``j`` (its name and synonyms,
+        ``tag_value_words``) that no other value of the key has, 0 elsewhere: a word shared by several
+        values ("robot", "bowl", "big") is left to the decoder. With the gate half open at the start, a
+        word of a value the heads rule out starts ``0.5 * log p`` lower.
+        """
+        for words_map, (key, values) in zip(
+            self.model.tag_copy["words"], self.config.tag_classes.items(), strict=True
+        ):
+            sets = [tag_value_words(key, value) for value in values]
+            weight = torch.zeros_like(words_map.weight)  # (V, n_k)
+            for j, own in enumerate(sets):
+                others = set().union(*(w for i, w in enumerate(sets) if i != j))
+                for word in own - others:
+                    if word in vocab:
+                        weight[vocab.id_of(word), j] = 1.0
+            words_map.weight.copy_(weight)
 
     # ------------------------------------------------------------------------------------ training
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
