@@ -71,7 +71,7 @@ from robodesc.metrics import compute_tag_metrics
 from robodesc.models import ModelConfig, RobodescModel, make_model
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.normalize import fit_joint_normalizers
-from robodesc.models.tag_head import tag_classes_of
+from robodesc.models.tag_head import tag_classes_of, tag_tasks_of
 
 logger = logging.getLogger(__name__)
 
@@ -325,6 +325,8 @@ def model_config_for_data(config: ModelConfig, vocab: Vocabulary, train_set: Cap
     fields = {"vocab_size": len(vocab)}
     if getattr(config, "tag_head", False) and config.tag_classes is None:
         fields["tag_classes"] = tag_classes_of(train_set.index.tags)
+    if getattr(config, "tag_copy_by_task", False) and getattr(config, "tag_tasks", "absent") is None:
+        fields["tag_tasks"] = tag_tasks_of(train_set.index.tags)
     return dataclasses.replace(config, **fields)
 
 

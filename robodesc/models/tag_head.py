@@ -73,6 +73,17 @@ def tag_classes_of(tags: Sequence[str | Mapping[str, str]]) -> dict[str, list[st
     return {key: sorted(values[key]) for key in sorted(values)}
 
 
+def tag_tasks_of(tags: Sequence[str | Mapping[str, str]]) -> dict[str, list[str]]:
+    """Every tag key of ``tags`` (task excluded) and the actions (tasks) whose episodes have it, sorted."""
+    tasks: dict[str, set[str]] = {}
+    for t in tags:
+        d = _as_dict(t)
+        for key in d:
+            if key not in SKIPPED_KEYS:
+                tasks.setdefault(key, set()).add(str(d.get("action", d.get("task"))))
+    return {key: sorted(tasks[key]) for key in sorted(tasks)}
+
+
 def encode_tag_targets(
     tags: Sequence[str | Mapping[str, str]], classes: Mapping[str, Sequence[str]], device: torch.device
 ) -> Tensor:

@@ -1,5 +1,6 @@
 """Auxiliary tag heads: classes from the data, targets, loss, decoding and checkpoints with them."""
 
+import dataclasses
 import json
 
 import pytest
@@ -367,3 +368,27 @@ def test_tag_copy_starts_from_each_values_own_words():
     torch.manual_seed(0)
     random = CaptionerModel(tagged_config(vocab_size=len(vocab)), vocab)  # the default
     assert (random.model.tag_copy["words"][keys.index("quantity")].weight != 0).float().mean() > 0.9
+
+
+def test_tag_copy_by_task_weighs_each_key_by_the_actions_that_have_it():
+    from robodesc.models.tag_head import tag_tasks_of
+
+    tasks = tag_tasks_of(TAGS)
+    assert tasks["quantity"] == ["pour"] and tasks["color"] == ["pick"] and tasks["agent"] == ["pick", "pour"]
+    config = tagged_config(dropout=0.0, image_dropout=0.0, tag_copy_by_task=True, tag_tasks=tasks)
+    torch.manual_seed(0)
+    model = CaptionerModel(config, VOCAB).eval()
+    batch = make_batch(config, B=3)
+    memory = model.model.encode(batch)
+    keys, actions = list(config.tag_classes), config.tag_classes["action"]
+    p_pour = memory.tag_logits[keys.index("action")].softmax(dim=-1)[:, actions.index("pour")]
+    weights = model.model.key_weights(memory.tag_logits)  # (B, K)
+    assert torch.allclose(weights[:, keys.index("quantity")], p_pour)
+    assert torch.allclose(weights[:, keys.index("color")], 1 - p_pour)
+    assert torch.allclose(weights[:, keys.index("agent")], torch.ones(3))
+    plain = CaptionerModel(dataclasses.replace(config, tag_copy_by_task=False), VOCAB).eval()
+    plain.load_state_dict(model.state_dict())
+    unweighted = plain.model.encode(batch).tag_words
+    assert torch.allclose(memory.tag_words, unweighted * weights[:, :, None])
+    with pytest.raises(ValueError, match="tag_tasks"):
+        tagged_config(tag_tasks={"quantity": "pour"})

@@ -102,6 +102,12 @@ class CaptionerConfig(ModelConfig):
             90% All, against 82.5 and 85%) but wrote the bowl's colour for the poured container's and back
             (colour words belong to both Pour colour keys, and every key's head answers for every episode):
             Pour 35% All against 82.5%.
+        tag_copy_by_task: Scale each key's ``tag_copy`` term by the heads' probability that the episode's
+            action is one whose tags have that key (``tag_tasks``): every key's head answers for every
+            episode, and a Pick episode's container-colour head (a Pour key) would otherwise push its
+            colour words into the sentence.
+        tag_tasks: ``{tag key: actions whose episodes have it}`` of the training set, filled in by
+            ``robodesc.train`` with ``tag_copy_by_task``.
         image_dropout: Our addition: probability that an example's image regions are all zeroed in training
             (modality dropout; never at inference or in the stochastic forward pass). With images the heads
             learnt Pour's quantity from the training frames (100% on train, 72.5% on test, against 92.5% with
@@ -158,6 +164,10 @@ class CaptionerConfig(ModelConfig):
     tag_copy: bool = True
     # Initialise tag_copy's word maps from the values' own words (else at random; see the docstring).
     tag_copy_init: bool = False
+    # Weigh each key's tag_copy term by the heads' probability that the action has that key.
+    tag_copy_by_task: bool = False
+    # Tag key -> actions that have it (set by robodesc.train with tag_copy_by_task; not a CLI option).
+    tag_tasks: dict[str, list[str]] | None = None
     # Probability of zeroing all image regions of a training example (modality dropout, not in the thesis).
     image_dropout: float = 0.3
     # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
@@ -232,6 +242,16 @@ class CaptionerConfig(ModelConfig):
                     f"{{'agent': ['left robot', 'right robot']}}. Got {self.tag_classes!r}."
                 )
             self.tag_classes = {k: list(v) for k, v in self.tag_classes.items()}
+        if self.tag_tasks is not None:
+            tasks = self.tag_tasks
+            if not isinstance(tasks, dict) or not all(
+                isinstance(v, list | tuple) and all(isinstance(x, str) for x in v) for v in tasks.values()
+            ):
+                raise ValueError(
+                    f"`tag_tasks` must map tag keys to lists of actions, e.g. {{'quantity': ['pour']}}. "
+                    f"Got {self.tag_tasks!r}."
+                )
+            self.tag_tasks = {k: list(v) for k, v in self.tag_tasks.items()}
 
     @classmethod
     def preset(cls, name: str, **overrides: object) -> CaptionerConfig:

@@ -353,7 +353,20 @@ class Captioner(nn.Module):
                     ],
                     dim=1,
                 )  # (B, K, V)
+                if self.config.tag_copy_by_task and self.config.tag_tasks:
+                    memory["tag_words"] = memory["tag_words"] * self.key_weights(logits)[:, :, None]
         return EncoderMemory(**memory)
+
+    def key_weights(self, logits: list[Tensor]) -> Tensor:
+        """(B, K) heads' probability that each key belongs to the episode's action (``tag_copy_by_task``)."""
+        keys = list(self.config.tag_classes)
+        actions = self.config.tag_classes["action"]
+        p_action = logits[keys.index("action")].float().softmax(dim=-1)  # (B, n_actions)
+        has = torch.tensor(
+            [[float(a in self.config.tag_tasks.get(key, ())) for a in actions] for key in keys],
+            device=p_action.device,
+        )  # (K, n_actions)
+        return p_action @ has.T  # (B, K)
 
     def decode_step(self, emb: Tensor, hidden: Tensor, memory: EncoderMemory) -> tuple[Tensor, Tensor | None]:
         """One decoder step (eq. 3.4-3.9) from an embedded previous word.
@@ -456,6 +469,7 @@ class CaptionerModel(RobodescModel):
     fields_absent_from_older_checkpoints: ClassVar[dict[str, Any]] = {
         "tag_copy": False,
         "tag_copy_init": False,
+        "tag_copy_by_task": False,
         "tag_probe_loss": False,
         "image_dropout": 0.0,
     }
