@@ -360,6 +360,8 @@ class Captioner(nn.Module):
     def key_weights(self, logits: list[Tensor]) -> Tensor:
         """(B, K) heads' probability that each key belongs to the episode's action (``tag_copy_by_task``)."""
         keys = list(self.config.tag_classes)
+        if "action" not in keys:
+            raise ValueError(f"`tag_copy_by_task` needs an 'action' tag key; the tag classes have {keys}.")
         actions = self.config.tag_classes["action"]
         p_action = logits[keys.index("action")].float().softmax(dim=-1)  # (B, n_actions)
         has = torch.tensor(
