@@ -487,17 +487,26 @@ class CaptionerModel(RobodescModel):
         """Start each key's word map at "a value's own words get its log-probability" (``tag_copy_init``).
 
         ``W_k[w, j] = 1`` for every word ``w`` of value ``j`` (its name and synonyms,
-        ``tag_value_words``) that no other value of the key has, 0 elsewhere: a word shared by several
-        values ("robot", "bowl", "big") is left to the decoder. With the gate half open at the start, a
+        ``tag_value_words``) that no other value of the key, and no key of the same task (``tag_tasks``),
+        has, 0 elsewhere: a word shared by several values ("robot", "bowl", "big") or keys (Pour's two
+        colours) is left to the decoder. With the gate half open at the start, a
         word of a value the heads rule out starts ``0.5 * log p`` lower.
         """
-        for words_map, (key, values) in zip(
-            self.model.tag_copy["words"], self.config.tag_classes.items(), strict=True
-        ):
-            sets = [tag_value_words(key, value) for value in values]
+        classes, tasks = self.config.tag_classes, self.config.tag_tasks
+        words_of = {key: [tag_value_words(key, v) for v in values] for key, values in classes.items()}
+        for words_map, key in zip(self.model.tag_copy["words"], classes, strict=True):
+            sets = words_of[key]
+            # Words of another key of the same task (Pour's two colours; all keys without `tag_tasks`)
+            # would be pushed at both keys' places: they stay with the decoder too.
+            rivals = [
+                k
+                for k in classes
+                if k != key and (tasks is None or set(tasks.get(k, ())) & set(tasks.get(key, ())))
+            ]
+            crossed = set().union(*(w for k in rivals for w in words_of[k]))
             weight = torch.zeros_like(words_map.weight)  # (V, n_k)
             for j, own in enumerate(sets):
-                others = set().union(*(w for i, w in enumerate(sets) if i != j))
+                others = crossed.union(*(w for i, w in enumerate(sets) if i != j))
                 for word in own - others:
                     if word in vocab:
                         weight[vocab.id_of(word), j] = 1.0
