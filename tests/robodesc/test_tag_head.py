@@ -392,3 +392,32 @@ def test_tag_copy_by_task_weighs_each_key_by_the_actions_that_have_it():
     assert torch.allclose(memory.tag_words, unweighted * weights[:, :, None])
     with pytest.raises(ValueError, match="tag_tasks"):
         tagged_config(tag_tasks={"quantity": "pour"})
+
+
+def test_tag_copy_init_leaves_words_of_two_keys_of_one_task_to_the_decoder():
+    from robodesc.models.tag_head import tag_tasks_of
+
+    pour = [
+        {**POUR, "color1": "red", "color2": "blue"},
+        {**POUR_PARTIAL, "color1": "blue", "color2": "red"},
+        {**PICK, "color": "blue"},
+    ]
+    vocab = _vocab_with(["the red mug was fully poured into the blue bowl by the left robot"])
+    classes, tasks = tag_classes_of(pour), tag_tasks_of(pour)
+    config = small_config(tag_classes=classes, tag_tasks=tasks, tag_copy_init=True, vocab_size=len(vocab))
+    keys = list(config.tag_classes)
+    words = CaptionerModel(config, vocab).model.tag_copy["words"]
+    red = vocab.id_of("red")
+    assert not words[keys.index("color1")].weight[red].any()  # also a colour of the bowl (color2)
+    assert not words[keys.index("color2")].weight[red].any()
+    # Pick's colour shares no task with Pour's colours: it keeps its words
+    assert words[keys.index("color")].weight[vocab.id_of("blue"), 0] == 1.0
+    assert words[keys.index("quantity")].weight[vocab.id_of("fully")].sum() == 1.0
+
+
+def _vocab_with(sentences: list[str]):
+    from test_models_captioner import CAPTIONS
+
+    from robodesc.data.vocab import Vocabulary
+
+    return Vocabulary.build([*CAPTIONS, *sentences])
