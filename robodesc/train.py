@@ -325,7 +325,8 @@ def model_config_for_data(config: ModelConfig, vocab: Vocabulary, train_set: Cap
     fields = {"vocab_size": len(vocab)}
     if getattr(config, "tag_head", False) and config.tag_classes is None:
         fields["tag_classes"] = tag_classes_of(train_set.index.tags)
-    if getattr(config, "tag_copy_by_task", False) and getattr(config, "tag_tasks", "absent") is None:
+    wants_tasks = getattr(config, "tag_copy_by_task", False) or getattr(config, "tag_copy_init", False)
+    if wants_tasks and config.tag_tasks is None:  # both flags exist only on the captioner config
         fields["tag_tasks"] = tag_tasks_of(train_set.index.tags)
     return dataclasses.replace(config, **fields)
 

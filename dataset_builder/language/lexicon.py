@@ -126,3 +126,16 @@ def location_cues() -> frozenset[str]:
     """
     frames = [f for fs in TABLE_FRAMES.values() for f in fs] + list(SAUCEPAN_FRAMES)
     return frozenset(f.split("{}")[1].split()[0] for f in frames)
+
+
+def value_words(value: str) -> set[str]:
+    """Every word that may name tag `value` in a sentence: its own words and the tables' synonyms.
+
+    Composite values are read part by part ("big circular bowl" -> big, large, circular, round, bowl).
+    """
+    words = set(value.split())
+    for table in (QUANTITY_TERMS, OBJECT_TERMS, BOWL_SIZES, BOWL_SHAPES, LOCATION_TERMS, COLOR_TERMS):
+        for part in (value, *value.split()):
+            for term in table.get(part, ()):
+                words.update(term.split())
+    return words

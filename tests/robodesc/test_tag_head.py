@@ -349,11 +349,11 @@ def test_probe_loss_is_the_probes_own_cross_entropy_added_to_the_tag_term():
 def test_tag_copy_starts_from_each_values_own_words():
     from test_models_captioner import CAPTIONS
 
+    from dataset_builder.language.lexicon import value_words
     from robodesc.data.vocab import Vocabulary
-    from robodesc.models.captioner.modeling_captioner import tag_value_words
 
-    assert tag_value_words("object2", "big circular bowl") == {"big", "large", "circular", "round", "bowl"}
-    assert tag_value_words("quantity", "fully") == {"fully", "completely", "entirely"}
+    assert value_words("big circular bowl") == {"big", "large", "circular", "round", "bowl"}
+    assert value_words("fully") == {"fully", "completely", "entirely"}
     vocab = Vocabulary.build([*CAPTIONS, "the red mug was fully poured"])
     config = tagged_config(vocab_size=len(vocab), tag_copy_init=True)
     keys = list(config.tag_classes)
@@ -392,6 +392,9 @@ def test_tag_copy_by_task_weighs_each_key_by_the_actions_that_have_it():
     assert torch.allclose(memory.tag_words, unweighted * weights[:, :, None])
     with pytest.raises(ValueError, match="tag_tasks"):
         tagged_config(tag_tasks={"quantity": "pour"})
+    no_action = small_config(tag_classes={"quantity": ["fully"]}, tag_copy_by_task=True, tag_tasks=tasks)
+    with pytest.raises(ValueError, match="'action'"):
+        CaptionerModel(no_action)
 
 
 def test_tag_copy_init_leaves_words_of_two_keys_of_one_task_to_the_decoder():

@@ -107,7 +107,7 @@ class CaptionerConfig(ModelConfig):
             episode, and a Pick episode's container-colour head (a Pour key) would otherwise push its
             colour words into the sentence.
         tag_tasks: ``{tag key: actions whose episodes have it}`` of the training set, filled in by
-            ``robodesc.train`` with ``tag_copy_by_task``.
+            ``robodesc.train`` with ``tag_copy_by_task`` or ``tag_copy_init``.
         image_dropout: Our addition: probability that an example's image regions are all zeroed in training
             (modality dropout; never at inference or in the stochastic forward pass). With images the heads
             learnt Pour's quantity from the training frames (100% on train, 72.5% on test, against 92.5% with

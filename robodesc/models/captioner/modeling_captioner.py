@@ -35,6 +35,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from dataset_builder.language.lexicon import value_words
 from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TAGS, BATCH_TOKENS
 from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
 from robodesc.models.backbones import SmallCNN
@@ -51,18 +52,6 @@ from robodesc.models.normalize import JointNormalizer
 from robodesc.models.tag_head import TagHead, encode_tag_targets, predicted_tags, tag_loss
 
 logger = logging.getLogger(__name__)
-
-
-def tag_value_words(key: str, value: str) -> set[str]:
-    """Words that may name tag ``value`` in a sentence: its own words and the lexicon's synonyms."""
-    from dataset_builder.language.lexicon import BOWL_SHAPES, BOWL_SIZES, OBJECT_TERMS, QUANTITY_TERMS
-
-    words = set(value.split())
-    for table in (QUANTITY_TERMS, OBJECT_TERMS, BOWL_SIZES, BOWL_SHAPES):
-        for part in (value, *value.split()):
-            for term in table.get(part, ()):
-                words.update(term.split())
-    return words
 
 
 # Log-probabilities of the heads' answers are clamped here before ``tag_copy`` maps them to word logits.
@@ -305,6 +294,17 @@ class Captioner(nn.Module):
             if config.uses_tag_head and config.tag_copy
             else None
         )
+        # (K, n_actions) 1 where the action's episodes have the key (tag_copy_by_task), fixed by the config
+        self.register_buffer("key_actions", None, persistent=False)
+        if self.tag_copy is not None and config.tag_copy_by_task and config.tag_tasks:
+            if "action" not in config.tag_classes:
+                keys = list(config.tag_classes)
+                raise ValueError(f"`tag_copy_by_task` needs an 'action' tag key; the tag keys are {keys}.")
+            has = [
+                [float(a in config.tag_tasks.get(key, ())) for a in config.tag_classes["action"]]
+                for key in config.tag_classes
+            ]
+            self.register_buffer("key_actions", torch.tensor(has), persistent=False)
         n_contexts = int(config.uses_images) + int(config.uses_joints) + int(config.uses_tag_head)
         self.fusion = ContextSelfAttention(H) if n_contexts > 1 else None
         # Image-only has no J_hidden to start the decoder from (see CaptionerConfig.modality).
@@ -353,22 +353,15 @@ class Captioner(nn.Module):
                     ],
                     dim=1,
                 )  # (B, K, V)
-                if self.config.tag_copy_by_task and self.config.tag_tasks:
+                if self.key_actions is not None:
                     memory["tag_words"] = memory["tag_words"] * self.key_weights(logits)[:, :, None]
         return EncoderMemory(**memory)
 
     def key_weights(self, logits: list[Tensor]) -> Tensor:
         """(B, K) heads' probability that each key belongs to the episode's action (``tag_copy_by_task``)."""
-        keys = list(self.config.tag_classes)
-        if "action" not in keys:
-            raise ValueError(f"`tag_copy_by_task` needs an 'action' tag key; the tag classes have {keys}.")
-        actions = self.config.tag_classes["action"]
-        p_action = logits[keys.index("action")].float().softmax(dim=-1)  # (B, n_actions)
-        has = torch.tensor(
-            [[float(a in self.config.tag_tasks.get(key, ())) for a in actions] for key in keys],
-            device=p_action.device,
-        )  # (K, n_actions)
-        return p_action @ has.T  # (B, K)
+        action = list(self.config.tag_classes).index("action")
+        p_action = logits[action].float().softmax(dim=-1)  # (B, n_actions)
+        return p_action @ self.key_actions.T  # (B, K)
 
     def decode_step(self, emb: Tensor, hidden: Tensor, memory: EncoderMemory) -> tuple[Tensor, Tensor | None]:
         """One decoder step (eq. 3.4-3.9) from an embedded previous word.
@@ -487,13 +480,13 @@ class CaptionerModel(RobodescModel):
         """Start each key's word map at "a value's own words get its log-probability" (``tag_copy_init``).
 
         ``W_k[w, j] = 1`` for every word ``w`` of value ``j`` (its name and synonyms,
-        ``tag_value_words``) that no other value of the key, and no key of the same task (``tag_tasks``),
+        ``value_words``) that no other value of the key, and no key of the same task (``tag_tasks``),
         has, 0 elsewhere: a word shared by several values ("robot", "bowl", "big") or keys (Pour's two
         colours) is left to the decoder. With the gate half open at the start, a
         word of a value the heads rule out starts ``0.5 * log p`` lower.
         """
         classes, tasks = self.config.tag_classes, self.config.tag_tasks
-        words_of = {key: [tag_value_words(key, v) for v in values] for key, values in classes.items()}
+        words_of = {key: [value_words(v) for v in values] for key, values in classes.items()}
         for words_map, key in zip(self.model.tag_copy["words"], classes, strict=True):
             sets = words_of[key]
             # Words of another key of the same task (Pour's two colours; all keys without `tag_tasks`)
@@ -591,14 +584,12 @@ class CaptionerModel(RobodescModel):
             return None
         if self.vocab is None:
             raise ValueError("`heads_decide` needs the model's vocabulary (none is attached).")
-        from dataset_builder.language.lexicon import QUANTITY_TERMS
-
-        terms = {"quantity": QUANTITY_TERMS}  # one per key of HEADS_DECIDE_KEYS
         banned = torch.zeros(memory.init_hidden.shape[0], self.config.vocab_size, dtype=torch.bool)
         predicted = predicted_tags(memory.tag_logits, self.config.tag_classes)
         for key in keys:
             ids = {
-                v: [self.vocab.id_of(w) for w in words if w in self.vocab] for v, words in terms[key].items()
+                v: [self.vocab.id_of(w) for w in value_words(v) if w in self.vocab]
+                for v in self.config.tag_classes.get(key, ())
             }
             for b, tags in enumerate(predicted):
                 for value, value_ids in ids.items():
