@@ -3,9 +3,11 @@
     python bench/joint_probe.py --train TRAIN_ROOT --test TEST_ROOT [--steps 64] [--gru]
 
 For each (task, tag) pair below, a softmax regression on the whole trace (resampled to `--steps`, then
-standardised per (step, joint) with the training set's statistics, as the captioner reads it) is fitted on
-the training episodes and scored on the test episodes; once more on the raw trace for comparison. Prints
-one line per pair with both test accuracies. This is where the README's probe numbers come from.
+standardised per (step, joint) with the statistics of the task's training episodes, as the captioner's
+per-task probe reads it, ``--model.tag_task_probe``) is fitted on the training episodes and scored on the
+test episodes; once more on the trace standardised with the statistics of all training episodes (every
+task: what the captioner's joint encoder reads), and on the raw trace. Prints one line per pair with the
+three test accuracies. This is where the README's probe numbers come from.
 
 With `--gru`, two small recurrent readers of the standardised trace are trained per pair as the
 captioner's joint encoder is (ReLU(Linear) -> GRU of width 256, minibatches of 6 for 1,200 Adam steps at
@@ -25,7 +27,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-PAIRS = (("pick", "direction"), ("pick", "object"), ("pour", "direction"), ("pour", "quantity"))
+PAIRS = (
+    ("pick", "direction"),
+    ("pick", "object"),
+    ("exchange", "object"),
+    ("pour", "direction"),
+    ("pour", "object1"),
+    ("pour", "quantity"),
+)
 
 
 def main() -> None:
@@ -55,6 +64,10 @@ def main() -> None:
         traces = torch.stack([resample_joints(index.joints(i), args.steps) for i, _ in rows])
         return traces, [t[key] for _, t in rows]
 
+    train_index = indexes["train"]
+    every = torch.stack([resample_joints(train_index.joints(i), args.steps) for i in range(len(train_index))])
+    overall = JointNormalizer(args.steps, every.shape[-1])
+    overall.fit(every)
     for task, key in PAIRS:
         x_tr, y_tr = data(indexes["train"], task, key)
         x_te, y_te = data(indexes["test"], task, key)
@@ -64,7 +77,7 @@ def main() -> None:
         norm = JointNormalizer(args.steps, x_tr.shape[-1])
         norm.fit(x_tr)
         accs = {}
-        for name, f in (("standardised", norm), ("raw", lambda x: x)):
+        for name, f in (("standardised", norm), ("all_tasks_std", overall), ("raw", lambda x: x)):
             a, b = f(x_tr).flatten(1), f(x_te).flatten(1)
             w = torch.zeros(a.shape[1], len(classes), requires_grad=True)
             bias = torch.zeros(len(classes), requires_grad=True)
@@ -81,7 +94,8 @@ def main() -> None:
         extra = "".join(f" {k}={v:.3f}" for k, v in accs.items() if k.startswith("gru_"))
         print(
             f"{task:5s} {key:10s} classes={len(classes):2d} train={len(y_tr):4d} test={len(y_te):3d} "
-            f"standardised={accs['standardised']:.3f} raw={accs['raw']:.3f}{extra}",
+            f"standardised={accs['standardised']:.3f} all_tasks_std={accs['all_tasks_std']:.3f} "
+            f"raw={accs['raw']:.3f}{extra}",
             flush=True,
         )
 

@@ -70,7 +70,7 @@ from robodesc.evaluate import predict
 from robodesc.metrics import compute_tag_metrics
 from robodesc.models import ModelConfig, RobodescModel, make_model
 from robodesc.models.captioner import CaptionerConfig
-from robodesc.models.normalize import fit_joint_normalizers
+from robodesc.models.normalize import fit_joint_normalizers, fit_task_normalizers
 from robodesc.models.tag_head import tag_classes_of, tag_tasks_of
 
 logger = logging.getLogger(__name__)
@@ -325,10 +325,21 @@ def model_config_for_data(config: ModelConfig, vocab: Vocabulary, train_set: Cap
     fields = {"vocab_size": len(vocab)}
     if getattr(config, "tag_head", False) and config.tag_classes is None:
         fields["tag_classes"] = tag_classes_of(train_set.index.tags)
-    wants_tasks = getattr(config, "tag_copy_by_task", False) or getattr(config, "tag_copy_init", False)
-    if wants_tasks and config.tag_tasks is None:  # both flags exist only on the captioner config
+    if getattr(config, "tag_head", False) and config.tag_tasks is None:  # captioner config only
         fields["tag_tasks"] = tag_tasks_of(train_set.index.tags)
     return dataclasses.replace(config, **fields)
+
+
+def action_indices(config: ModelConfig, train_set: CaptionDataset) -> torch.Tensor | None:
+    """(N_episodes,) each training episode's action as an index into the model's "action" tag classes.
+
+    None when the model has no such classes (no tag heads): then it has no per-task normalizer to fit.
+    """
+    actions = (getattr(config, "tag_classes", None) or {}).get("action")
+    if not actions:
+        return None
+    position = {a: i for i, a in enumerate(actions)}
+    return torch.tensor([position[json.loads(t)["action"]] for t in train_set.index.tags])
 
 
 def log_start(
@@ -372,8 +383,12 @@ def train(cfg: TrainConfig) -> TrainResult:
         step = load_training_state(resume_from, model, optimizer, accelerator)
         logger.info("Resumed %s at step %d", resume_from, step)
     else:
-        if fit_joint_normalizers(model, train_set.joint_traces()):
+        traces = train_set.joint_traces()
+        if fit_joint_normalizers(model, traces):
             logger.info("Joint statistics fitted on %d training episodes", len(train_set.index))
+        tasks = action_indices(cfg.model, train_set)
+        if tasks is not None and fit_task_normalizers(model, traces, tasks):
+            logger.info("Per-task joint statistics fitted on the same episodes")
         torch.manual_seed(cfg.seed + 1 + rank)  # dropout masks: reproducible, different per process
     model, optimizer = accelerator.prepare(model.to(accelerator.device), optimizer)
     raw_model = accelerator.unwrap_model(model)

@@ -13,6 +13,8 @@ give every tag its own loss and hand their predictions to the decoder:
         a_k = q_k + W_q D_hidden_0                                                    (B, H)
         p_k = softmax(M a_k / sqrt(H)) . M + W_init D_hidden_0 + r                    (B, H)
         logits_k = W_k tanh(p_k) + U_k [vec(J); max_t J; min_t J]                    (B, n_k)
+        optional per-task probe (J^a: the raw trace standardised with task a's statistics):
+        logits_k += sum_a P(a) (U_k^a [vec(J^a); max_t J^a; min_t J^a] + c_k^a)     (B, n_k)
         t_k = softmax(logits_k) E_k         a soft tag embedding                     (B, H)
     the decoder attends to {t_k} as a third context beside C_i and C_j
 
@@ -40,6 +42,8 @@ from collections.abc import Mapping, Sequence
 import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
+
+from robodesc.models.normalize import TaskJointNormalizer
 
 # Target of a tag an episode does not have.
 IGNORE_TAG = -100
@@ -106,6 +110,9 @@ class TagHead(nn.Module):
         trace_width: Width of the trace reader's GRU.
         trace_steps: Steps T of the standardised trace for the trace probe (0: no trace probe); needs
             ``joint_dim``.
+        task_probe: Also add a trace probe per task: the raw trace standardised with each task's own
+            statistics (``TaskJointNormalizer``), one softmax regression per task, mixed by the heads'
+            probability of each action (detached). Needs ``trace_steps`` and an "action" key.
     """
 
     def __init__(
@@ -115,9 +122,15 @@ class TagHead(nn.Module):
         joint_dim: int = 0,
         trace_width: int = 64,
         trace_steps: int = 0,
+        task_probe: bool = False,
     ) -> None:
         super().__init__()
         self.keys = list(classes)
+        if task_probe and not (joint_dim and trace_steps):
+            raise ValueError("A per-task trace probe needs the joint trace (`joint_dim` and `trace_steps`).")
+        if task_probe and "action" not in self.keys:
+            keys = self.keys
+            raise ValueError(f"A per-task trace probe needs an 'action' tag key; the tag keys are {keys}.")
         self.reader = (
             nn.ModuleDict(
                 {
@@ -135,6 +148,13 @@ class TagHead(nn.Module):
         self.probe = (
             nn.Linear((trace_steps + 2) * joint_dim, sum(sizes)) if joint_dim and trace_steps else None
         )
+        self.action_key = self.keys.index("action") if task_probe else None
+        n_tasks = len(classes["action"]) if task_probe else 0
+        n_features = (trace_steps + 2) * joint_dim
+        self.task_norm = TaskJointNormalizer(n_tasks, trace_steps, joint_dim) if task_probe else None
+        # per task a: features (F,) -> every key's logits (S,), started at 0 like a fresh regression
+        self.task_weight = nn.Parameter(torch.zeros(n_tasks, n_features, sum(sizes))) if task_probe else None
+        self.task_bias = nn.Parameter(torch.zeros(n_tasks, sum(sizes))) if task_probe else None
         self.queries = nn.Parameter(torch.randn(len(sizes), hidden) / math.sqrt(hidden))  # (K, H)
         self.query_proj = nn.Linear(hidden, hidden, bias=False)
         self.init_proj = nn.Linear(hidden, hidden)
@@ -142,7 +162,12 @@ class TagHead(nn.Module):
         self.embeddings = nn.ModuleList(nn.Linear(n, hidden, bias=False) for n in sizes)
 
     def forward(
-        self, values: Tensor, init_hidden: Tensor, trace: Tensor | None = None, return_probe: bool = False
+        self,
+        values: Tensor,
+        init_hidden: Tensor,
+        trace: Tensor | None = None,
+        return_probe: bool = False,
+        raw_trace: Tensor | None = None,
     ) -> tuple[list[Tensor], Tensor] | tuple[list[Tensor], Tensor, list[Tensor] | None]:
         """Classify.
 
@@ -151,14 +176,17 @@ class TagHead(nn.Module):
             init_hidden: (B, H) decoder start state.
             trace: (B, T, D) standardised joint trace, read by the trace reader and the trace probe
                 (required with either).
-            return_probe: Also return the trace probe's own logits per key (None without a probe), for
+            return_probe: Also return the trace probes' own logits per key (None without a probe), for
                 their own loss (``CaptionerConfig.tag_probe_loss``).
+            raw_trace: (B, T, D) joint trace before standardisation, for the per-task probe (required
+                with it).
 
         Returns:
             Logits per key [(B, n_k)] and the soft tag embeddings (B, K, H) (and the probe's logits).
 
         Raises:
-            ValueError: If the head has a trace reader and ``trace`` is None.
+            ValueError: If the head has a trace reader and ``trace`` is None, or a per-task probe and
+                ``raw_trace`` is None.
         """
         scale = 1.0 / math.sqrt(values.shape[-1])
         queries = self.queries[None] + self.query_proj(init_hidden)[:, None]  # (B, K, H)
@@ -177,6 +205,11 @@ class TagHead(nn.Module):
                 [trace.flatten(1), trace.amax(dim=1), trace.amin(dim=1)], dim=1
             )  # (B, (T+2)D)
             direct = self.probe(features).split(self.sizes, dim=-1)  # [(B, n_k)]
+            if self.task_norm is not None:
+                if raw_trace is None:
+                    raise ValueError("This TagHead has a per-task trace probe: pass `raw_trace` (B, T, D).")
+                by_task = self.task_probe_logits(raw_trace, logits[self.action_key] + direct[self.action_key])
+                direct = [d + t for d, t in zip(direct, by_task.split(self.sizes, dim=-1), strict=True)]
             logits = [lg + d for lg, d in zip(logits, direct, strict=True)]
         embedded = torch.stack(
             [emb(lg.softmax(dim=-1)) for lg, emb in zip(logits, self.embeddings, strict=True)], dim=1
@@ -184,6 +217,14 @@ class TagHead(nn.Module):
         if return_probe:
             return logits, embedded, None if direct is None else list(direct)
         return logits, embedded
+
+    def task_probe_logits(self, raw_trace: Tensor, action_logits: Tensor) -> Tensor:
+        """(B, S) every key's logits from the per-task probes, weighed by P(action) (no gradient to it)."""
+        z = self.task_norm(raw_trace)  # (B, A, T, D)
+        features = torch.cat([z.flatten(2), z.amax(dim=2), z.amin(dim=2)], dim=2)  # (B, A, F)
+        per_task = torch.einsum("baf,afs->bas", features, self.task_weight) + self.task_bias  # (B, A, S)
+        weights = action_logits.detach().float().softmax(dim=-1).to(per_task.dtype)  # (B, A)
+        return (weights[:, :, None] * per_task).sum(dim=1)  # (B, S)
 
 
 def tag_loss(logits: Sequence[Tensor], targets: Tensor) -> tuple[Tensor, dict[str, float]]:

@@ -149,12 +149,23 @@ def test_tag_loss_weight_scales_the_tag_term():
     assert sb["loss"] == pytest.approx(sb["caption_loss"] + 3.0 * sb["tag_loss"], rel=1e-5)
 
 
+def _train_heads(model: CaptionerModel, batch_of, steps: int) -> None:
+    """Adam at 3e-3 on minibatches of 16 from ``batch_of(n) -> (batch, _)``; leaves the model in eval mode."""
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    for _ in range(steps):
+        batch, _ = batch_of(16)
+        loss, _ = model(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.eval()
+
+
 def test_heads_learn_a_tag_that_only_the_joints_carry():
     """Quantity is encoded in the sign of one joint; the head must learn it (and not from the words)."""
     torch.manual_seed(0)
     config = tagged_config(modality="control", dropout=0.0)
     model = CaptionerModel(config, VOCAB)
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     g = torch.Generator().manual_seed(1)
 
     def batch_of(n: int) -> tuple[dict, list[str]]:
@@ -166,13 +177,7 @@ def test_heads_learn_a_tag_that_only_the_joints_carry():
         batch[BATCH_JOINTS], batch[BATCH_TAGS] = joints, tags
         return batch, [t["quantity"] for t in tags]
 
-    for _ in range(60):
-        batch, _ = batch_of(16)
-        loss, _ = model(batch)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    model.eval()
+    _train_heads(model, batch_of, steps=60)
     batch, truth = batch_of(64)
     with torch.no_grad():
         memory = model.model.encode(batch)
@@ -247,7 +252,63 @@ def test_heads_decide_bars_the_quantity_words_the_heads_did_not_pick():
     # off by default, and only for keys whose words belong to no other key
     assert CaptionerModel(tagged_config(vocab_size=len(vocab)), vocab).banned_words(memory) is None
     with pytest.raises(ValueError, match="heads_decide"):
-        tagged_config(heads_decide=["color"])
+        tagged_config(heads_decide=["agent"])  # "left"/"right" also name directions
+
+
+def test_heads_decide_on_objects_and_colours_bars_only_within_the_predicted_action():
+    from robodesc.data.vocab import Vocabulary
+    from robodesc.models.tag_head import tag_tasks_of
+
+    pour = {**POUR, "color1": "red", "color2": "green", "object2": "small circular bowl"}
+    tags = [
+        PICK,
+        {**PICK, "object": "glass", "color": "blue"},
+        pour,
+        {**pour, "object1": "mug", "color1": "blue", "color2": "red"},
+    ]
+    vocab = Vocabulary.build(
+        ["the left robot took the red mug", "the blue glass was taken", "a green jar", "a small round bowl"]
+    )
+    keys = ["object", "color", "object1", "color1", "color2", "quantity"]
+    config = small_config(
+        vocab_size=len(vocab),
+        tag_classes=tag_classes_of(tags),
+        tag_tasks=tag_tasks_of(tags),
+        heads_decide=keys,
+    )
+    model = CaptionerModel(config, vocab).eval()
+    memory = model.model.encode(make_batch(config, B=2))
+    chosen = [
+        {"action": "pick", "object": "mug", "color": "red"},
+        # Pour: the object and colour heads (Pick keys) answer too, and must not bar anything
+        {
+            "action": "pour",
+            "object": "glass",
+            "color": "blue",
+            "object1": "glass",
+            "color1": "red",
+            "color2": "green",
+        },
+    ]
+    classes = config.tag_classes
+    memory.tag_logits = [
+        torch.tensor([[9.0 if v == c.get(key, values[0]) else 0.0 for v in values] for c in chosen])
+        for key, values in classes.items()
+    ]
+    banned = model.banned_words(memory)
+    barred = [
+        {
+            w
+            for w in vocab.words
+            if w in ("mug", "glass", "red", "blue", "green") and banned[b, vocab.id_of(w)]
+        }
+        for b in range(2)
+    ]
+    assert barred[0] == {"glass", "blue"}  # green is no value of "color" here: not barred
+    assert barred[1] == {"mug", "blue"}  # red and green name the two colours of this pour
+    no_tasks = dataclasses.replace(config, tag_tasks=None)
+    with pytest.raises(ValueError, match="tag_tasks"):
+        CaptionerModel(no_tasks, vocab).banned_words(memory)
 
 
 def test_tag_copy_adds_the_heads_log_probabilities_to_the_words_when_the_gate_opens():
@@ -424,3 +485,114 @@ def _vocab_with(sentences: list[str]):
     from robodesc.data.vocab import Vocabulary
 
     return Vocabulary.build([*CAPTIONS, *sentences])
+
+
+# ------------------------------------------------------------------------------------ per-task trace probe
+def test_task_normalizer_standardises_each_task_with_its_own_statistics():
+    from robodesc.models.normalize import TASK_Z_CLIP, TaskJointNormalizer
+
+    g = torch.Generator().manual_seed(0)
+    traces = torch.randn(60, 8, 14, generator=g)
+    tasks = torch.tensor([0] * 30 + [1] * 29 + [2])  # task 2 has one episode, task 3 none
+    traces[tasks == 1] = 5.0 + 0.05 * traces[tasks == 1]  # task 1: a small spread around another level
+    norm = TaskJointNormalizer(4, 8, 14)
+    norm.fit(traces, tasks)
+    out = norm(traces)  # (60, 4, 8, 14)
+    assert out.shape == (60, 4, 8, 14)
+    own = out[tasks == 1, 1]
+    torch.testing.assert_close(own.mean(0), torch.zeros(8, 14), atol=1e-3, rtol=0)
+    torch.testing.assert_close(own.std(0, unbiased=False), torch.ones(8, 14), atol=1e-3, rtol=0)
+    # the same traces read with task 0's statistics are ~5 deviations off, with its spread squeezed
+    assert float(out[tasks == 1, 0].mean()) > 3.0
+    assert float(out.abs().max()) == TASK_Z_CLIP  # read with other tasks' statistics: clipped, not huge
+    assert torch.equal(norm.mean[2], torch.zeros(8, 14)) and torch.equal(norm.std[3], torch.ones(8, 14))
+    with pytest.raises(ValueError, match="tasks"):
+        norm.fit(traces, torch.full((60,), 4))
+    with pytest.raises(ValueError, match=r"\(N >= 1, 8, 14\)"):
+        norm.fit(torch.zeros(3, 9, 14), torch.zeros(3))
+
+
+def test_task_probe_reads_the_trace_with_the_predicted_actions_probe():
+    classes = tag_classes_of(TAGS)  # actions: pick, pour
+    torch.manual_seed(0)
+    head = TagHead(16, classes, joint_dim=14, trace_width=0, trace_steps=8, task_probe=True)
+    raw = torch.randn(2, 8, 14)
+    with torch.no_grad():
+        head.task_weight[1].normal_()  # only pour's probe reads anything
+    pick_sure = torch.tensor([[20.0, -20.0]]).expand(2, 2)
+    pour_sure = -pick_sure
+    assert torch.allclose(head.task_probe_logits(raw, pick_sure), torch.zeros(2, sum(head.sizes)), atol=1e-6)
+    assert not torch.allclose(head.task_probe_logits(raw, pour_sure), torch.zeros(2, sum(head.sizes)))
+    values, init, trace = torch.randn(2, 7, 16), torch.randn(2, 16), torch.randn(2, 8, 14)
+    with pytest.raises(ValueError, match="raw_trace"):
+        head(values, init, trace)
+    logits, _, probe = head(values, init, trace, return_probe=True, raw_trace=raw)
+    plain = TagHead(16, classes, joint_dim=14, trace_width=0, trace_steps=8)
+    plain.load_state_dict(head.state_dict(), strict=False)
+    base, _, base_probe = plain(values, init, trace, return_probe=True)
+    moved = [not torch.allclose(a, b) for a, b in zip(probe, base_probe, strict=True)]
+    assert any(moved)  # the per-task term is part of the probe's own logits (its loss trains it)
+    with pytest.raises(ValueError, match="action"):
+        TagHead(16, {"agent": ["a", "b"]}, joint_dim=14, trace_steps=8, task_probe=True)
+    with pytest.raises(ValueError, match="joint trace"):
+        TagHead(16, classes, task_probe=True)
+
+
+def test_task_probe_config_switch_thesis_preset_and_older_checkpoints(tmp_path):
+    assert CaptionerModel(tagged_config(tag_task_probe=True)).model.tag_head.task_norm is not None
+    assert CaptionerModel(tagged_config()).model.tag_head.task_norm is None
+    # only with the trace probe and the joints
+    assert (
+        CaptionerModel(tagged_config(tag_task_probe=True, modality="image")).model.tag_head.task_norm is None
+    )
+    assert not CaptionerConfig.preset("thesis").tag_task_probe
+    model = CaptionerModel(tagged_config(), VOCAB).eval()
+    model.save_pretrained(tmp_path / "old")
+    path = tmp_path / "old" / "config.json"
+    saved = json.loads(path.read_text())
+    del saved["tag_task_probe"]
+    path.write_text(json.dumps(saved))
+    assert CaptionerModel.from_pretrained(tmp_path / "old").config.tag_task_probe is False
+
+
+def _heads_read_pick_object_squeezed_by_pour(task_probe: bool, steps: int = 150) -> float:
+    """Pick's object is a 0.05 shift of one channel that Pour moves by up to 3; share of picks named right."""
+    from robodesc.models.normalize import fit_joint_normalizers, fit_task_normalizers
+
+    torch.manual_seed(0)
+    classes = tag_classes_of([*TAGS, {**PICK, "object": "glass"}])
+    config = small_config(
+        tag_classes=classes, modality="control", dropout=0.0, tag_task_probe=task_probe, tag_trace_width=0
+    )
+    model = CaptionerModel(config, VOCAB)
+    g = torch.Generator().manual_seed(1)
+    actions = config.tag_classes["action"]
+
+    def batch_of(n: int) -> tuple[dict, list[dict]]:
+        is_pick = torch.rand(n, generator=g) < 0.5
+        mug = torch.randint(0, 2, (n,), generator=g).bool()
+        joints = torch.randn(n, config.n_joint_steps, config.joint_dim, generator=g) * 0.01
+        joints[:, :, 6] += torch.where(is_pick, 0.05 * mug.float(), 3.0 * torch.rand(n, generator=g))[:, None]
+        tags = [
+            {**PICK, "object": "mug" if m else "glass"} if p else {**POUR}
+            for p, m in zip(is_pick.tolist(), mug.tolist(), strict=True)
+        ]
+        batch = make_batch(config, B=n)
+        batch[BATCH_JOINTS], batch[BATCH_TAGS] = joints, tags
+        return batch, tags
+
+    fit_batch, fit_tags = batch_of(400)
+    fit_joint_normalizers(model, fit_batch[BATCH_JOINTS])
+    task_ids = torch.tensor([actions.index(t["action"]) for t in fit_tags])
+    assert fit_task_normalizers(model, fit_batch[BATCH_JOINTS], task_ids) == int(task_probe)
+    _train_heads(model, batch_of, steps)
+    batch, tags = batch_of(200)
+    with torch.no_grad():
+        got = predicted_tags(model.model.encode(batch).tag_logits, config.tag_classes)
+    picks = [(p["object"], t["object"]) for p, t in zip(got, tags, strict=True) if t["action"] == "pick"]
+    return sum(a == b for a, b in picks) / len(picks)
+
+
+def test_task_probe_learns_a_tag_the_global_statistics_squeeze():
+    assert _heads_read_pick_object_squeezed_by_pour(task_probe=True) >= 0.95
+    assert _heads_read_pick_object_squeezed_by_pour(task_probe=False) < 0.8

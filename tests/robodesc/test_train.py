@@ -71,6 +71,25 @@ def test_every_modality_trains(tiny_config, tiny_model, tmp_path, modality, back
     assert math.isfinite(result.train_loss)
 
 
+def test_train_fits_the_per_task_joint_statistics(tiny_config, tiny_model, recorded, tmp_path):
+    from robodesc.data.episodes import EpisodeIndex
+
+    result = train(
+        tiny_config(tmp_path / "run", model=tiny_model(tag_task_probe=True), steps=1, eval_every=0)
+    )
+    model = CaptionerModel.from_pretrained(result.checkpoint)
+    head, norm = model.model.tag_head, model.model.joint_encoder.norm
+    actions = model.config.tag_classes["action"]
+    tags = [json.loads(t) for t in EpisodeIndex.load(DatasetConfig(root=str(recorded.train))).tags]
+    counts = torch.tensor([sum(t["action"] == a for t in tags) for a in actions], dtype=torch.float32)
+    assert len(actions) >= 2 and bool((counts >= 2).all())
+    assert model.config.tag_tasks["action"] == actions  # which actions have which keys: kept for decoding
+    # every task has its own statistics, and their episode-weighted mean is the all-task one
+    assert not torch.allclose(head.task_norm.mean[0], head.task_norm.mean[1])
+    weighted = (counts[:, None, None] * head.task_norm.mean).sum(0) / counts.sum()
+    torch.testing.assert_close(weighted, norm.mean, atol=1e-5, rtol=1e-5)
+
+
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_config, tmp_path):
     # 20 samples / batch 4 = 5 steps per epoch: the resumed half crosses an epoch boundary.
     straight = train(tiny_config(tmp_path / "a", steps=8, save_every=4, eval_every=4))

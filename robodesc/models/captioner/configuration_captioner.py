@@ -28,7 +28,7 @@ class Backbone(StrEnum):
 
 
 # Tag keys whose words decoding can take from the tag heads (their words belong to no other key).
-HEADS_DECIDE_KEYS = frozenset({"quantity"})
+HEADS_DECIDE_KEYS = frozenset({"quantity", "object", "object1", "object2", "color", "color1", "color2"})
 
 # Feature width of the frozen backbone's regions (EfficientNet-Lite0 head conv).
 EFFICIENTNET_LITE0_DIM = 1280
@@ -89,6 +89,12 @@ class CaptionerConfig(ModelConfig):
             quantity right on 100% of the training episodes and 67.5% of the test ones, while the probe
             alone, trained apart, reads it at 97.5% of the test episodes (``bench/joint_probe.py``).
             Only with ``tag_trace_probe``.
+        tag_task_probe: Our addition: the heads add a trace probe per task (the raw trace standardised
+            with each task's own training statistics, one softmax regression per task, mixed by the heads'
+            probability of each action), with the trace probe's own loss when ``tag_probe_loss``. Standardised
+            over all tasks at once, the grippers' closed values that tell a mug from a jar or a soda can
+            lie 0.07 standard deviations apart; within Pick several (``TaskJointNormalizer``). Only with
+            ``tag_trace_probe``.
         tag_copy: Our addition: the heads' answers reach the output layer straight. Each key's
             log-probabilities map linearly to word logits (``W_k log p_k``, learnt), and a gate read off the
             decoder state (``sigmoid(W_g D_hidden)``, one value per key) says at each word which keys to
@@ -107,7 +113,8 @@ class CaptionerConfig(ModelConfig):
             episode, and a Pick episode's container-colour head (a Pour key) would otherwise push its
             colour words into the sentence.
         tag_tasks: ``{tag key: actions whose episodes have it}`` of the training set, filled in by
-            ``robodesc.train`` with ``tag_copy_by_task`` or ``tag_copy_init``.
+            ``robodesc.train`` for every model with tag heads (used by ``tag_copy_by_task``,
+            ``tag_copy_init`` and ``heads_decide``).
         image_dropout: Our addition: probability that an example's image regions are all zeroed in training
             (modality dropout; never at inference or in the stochastic forward pass). With images the heads
             learnt Pour's quantity from the training frames (100% on train, 72.5% on test, against 92.5% with
@@ -115,7 +122,10 @@ class CaptionerConfig(ModelConfig):
             tell. Only with ``modality == "both"``.
         tag_classes: ``{tag key: values}`` of the training set, filled in by ``robodesc.train``.
         heads_decide: Tag keys whose words decoding takes from the tag heads (decoding only, no effect on
-            training): the words of every other value of the key are barred. Supported: "quantity".
+            training): the words of every other value of the key are barred, unless they also name a
+            value the heads chose for another key of the episode's action (Pour's two colours). Supported:
+            "quantity" and the object and colour keys; any key but "quantity" needs ``tag_tasks`` (the
+            bar then applies only where the heads' action has the key).
     """
 
     # "both" | "control" | "image"
@@ -160,6 +170,8 @@ class CaptionerConfig(ModelConfig):
     tag_trace_probe: bool = True
     # Give the heads' trace probe a loss of its own beside that of the summed logits (not in the thesis).
     tag_probe_loss: bool = True
+    # Add a trace probe per task (per-task standardisation) to the heads' logits (not in the thesis).
+    tag_task_probe: bool = False
     # Heads' log-probabilities added to the word logits through a per-step gate (not in the thesis).
     tag_copy: bool = True
     # Initialise tag_copy's word maps from the values' own words (else at random; see the docstring).
@@ -172,7 +184,7 @@ class CaptionerConfig(ModelConfig):
     image_dropout: float = 0.3
     # Tag key -> values of the training set (set by robodesc.train; not a command-line option).
     tag_classes: dict[str, list[str]] | None = None
-    # Tag keys whose words decoding takes from the tag heads ("quantity"); decoding only.
+    # Tag keys whose words decoding takes from the tag heads ("quantity", "object", ...); decoding only.
     heads_decide: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -349,6 +361,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "tag_copy": False,
         "tag_copy_init": False,
         "tag_probe_loss": False,
+        "tag_task_probe": False,
         "image_dropout": 0.0,
     },
 }

@@ -276,6 +276,7 @@ class Captioner(nn.Module):
                 joint_dim=config.joint_dim if config.uses_joints else 0,
                 trace_width=config.tag_trace_width,
                 trace_steps=config.n_joint_steps if config.tag_trace_probe else 0,
+                task_probe=config.tag_task_probe and config.tag_trace_probe and config.uses_joints,
             )
             if config.uses_tag_head
             else None
@@ -336,8 +337,9 @@ class Captioner(nn.Module):
                 [memory[k] for k in ("image_values", "joint_values") if k in memory], dim=1
             )  # (B, R + T, H)
             trace = self.joint_encoder.norm(batch[BATCH_JOINTS]) if self.joint_encoder is not None else None
+            raw = batch[BATCH_JOINTS] if self.joint_encoder is not None else None
             logits, tag_values, probe = self.tag_head(
-                values, memory["init_hidden"], trace, return_probe=True
+                values, memory["init_hidden"], trace, return_probe=True, raw_trace=raw
             )  # [(B, n_k)], (B, K, H), [(B, n_k)] or None
             memory["tag_logits"] = logits
             if self.config.tag_probe_loss:
@@ -466,6 +468,7 @@ class CaptionerModel(RobodescModel):
         "tag_copy_init": False,
         "tag_copy_by_task": False,
         "tag_probe_loss": False,
+        "tag_task_probe": False,
         "image_dropout": 0.0,
     }
 
@@ -576,25 +579,40 @@ class CaptionerModel(RobodescModel):
     def banned_words(self, memory: EncoderMemory) -> Tensor | None:
         """(B, V) words decoding must not write (None without ``config.heads_decide`` keys).
 
-        For each key of ``config.heads_decide``, the words of every value the tag heads did not predict
-        (Pour's "fully"/"completely"/"entirely" when they say partially).
+        For each key of ``config.heads_decide`` that the heads' action has (per ``config.tag_tasks``;
+        every example for "quantity" without them), the words of every value the tag heads did not
+        predict (Pour's "fully"/"completely"/"entirely" when they say partially), except words that also
+        name a value the heads predicted for another key of that action.
+
+        Raises:
+            ValueError: Without a vocabulary, or for a key other than "quantity" without ``tag_tasks``.
         """
         keys = self.config.heads_decide
         if not keys or memory.tag_logits is None:
             return None
         if self.vocab is None:
             raise ValueError("`heads_decide` needs the model's vocabulary (none is attached).")
+        tasks = self.config.tag_tasks
+        if tasks is None and set(keys) - {"quantity"}:
+            raise ValueError(
+                f"`heads_decide` {sorted(set(keys) - {'quantity'})} needs the model's `tag_tasks` (which "
+                "actions have which tag keys); this checkpoint was trained without them."
+            )
+        classes = self.config.tag_classes
+        ids = {
+            key: {v: {self.vocab.id_of(w) for w in value_words(v) if w in self.vocab} for v in values}
+            for key, values in classes.items()
+        }
         banned = torch.zeros(memory.init_hidden.shape[0], self.config.vocab_size, dtype=torch.bool)
-        predicted = predicted_tags(memory.tag_logits, self.config.tag_classes)
-        for key in keys:
-            ids = {
-                v: [self.vocab.id_of(w) for w in value_words(v) if w in self.vocab]
-                for v in self.config.tag_classes.get(key, ())
-            }
-            for b, tags in enumerate(predicted):
-                for value, value_ids in ids.items():
-                    if value != tags.get(key):
-                        banned[b, value_ids] = True
+        for b, tags in enumerate(predicted_tags(memory.tag_logits, classes)):
+            action = tags.get("action")
+            has = [k for k in classes if tasks is None or action in tasks.get(k, ())]
+            kept = set().union(*(ids[k][tags[k]] for k in has)) if tasks is not None else set()
+            for key in keys:
+                if key not in has and tasks is not None:
+                    continue
+                others = set().union(*(w for v, w in ids.get(key, {}).items() if v != tags.get(key)))
+                banned[b, sorted(others - kept)] = True
         return banned.to(memory.init_hidden.device)
 
     @torch.no_grad()
