@@ -128,6 +128,15 @@ def location_cues() -> frozenset[str]:
     return frozenset(f.split("{}")[1].split()[0] for f in frames)
 
 
+# Words of some tag values' phrasings ("the lid of the jar") that name nothing by themselves.
+FUNCTION_WORDS = frozenset((*DETERMINERS, "an", "of", "to", "at", "into", "from", "in", "on", "by", "with"))
+
+
+def content_words(value: str) -> set[str]:
+    """`value_words` without function words: the words whose presence in a sentence names the value."""
+    return value_words(value) - FUNCTION_WORDS
+
+
 def value_words(value: str) -> set[str]:
     """Every word that may name tag `value` in a sentence: its own words and the tables' synonyms.
 

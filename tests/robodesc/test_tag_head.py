@@ -265,9 +265,11 @@ def test_heads_decide_on_objects_and_colours_bars_only_within_the_predicted_acti
         {**PICK, "object": "glass", "color": "blue"},
         pour,
         {**pour, "object1": "mug", "color1": "blue", "color2": "red"},
+        {"task": "twist", "action": "twist", "agent": "left robot", "object": "jar lid"},
     ]
     vocab = Vocabulary.build(
         ["the left robot took the red mug", "the blue glass was taken", "a green jar", "a small round bowl"]
+        + ["the left robot turned the lid of the jar"]
     )
     keys = ["object", "color", "object1", "color1", "color2", "quantity"]
     config = small_config(
@@ -296,15 +298,10 @@ def test_heads_decide_on_objects_and_colours_bars_only_within_the_predicted_acti
         for key, values in classes.items()
     ]
     banned = model.banned_words(memory)
-    barred = [
-        {
-            w
-            for w in vocab.words
-            if w in ("mug", "glass", "red", "blue", "green") and banned[b, vocab.id_of(w)]
-        }
-        for b in range(2)
-    ]
-    assert barred[0] == {"glass", "blue"}  # green is no value of "color" here: not barred
+    checked = ("mug", "glass", "jar", "lid", "the", "of", "red", "blue", "green")
+    barred = [{w for w in checked if banned[b, vocab.id_of(w)]} for b in range(2)]
+    # "the lid of the jar" names Twist's jar lid: its content words are barred, "the" and "of" never
+    assert barred[0] == {"glass", "jar", "lid", "blue"}  # green is no value of "color" here: not barred
     assert barred[1] == {"mug", "blue"}  # red and green name the two colours of this pour
     no_tasks = dataclasses.replace(config, tag_tasks=None)
     with pytest.raises(ValueError, match="tag_tasks"):
@@ -536,6 +533,23 @@ def test_task_probe_reads_the_trace_with_the_predicted_actions_probe():
         TagHead(16, {"agent": ["a", "b"]}, joint_dim=14, trace_steps=8, task_probe=True)
     with pytest.raises(ValueError, match="joint trace"):
         TagHead(16, classes, task_probe=True)
+
+
+def test_task_probe_weights_pay_an_l2_penalty_in_the_loss():
+    config = tagged_config(dropout=0.0, image_dropout=0.0, tag_task_probe=True, tag_task_probe_l2=0.0)
+    batch = {**make_batch(config), BATCH_TAGS: TAGS}
+    torch.manual_seed(0)
+    free = CaptionerModel(config, VOCAB)
+    with torch.no_grad():
+        free.model.tag_head.task_weight.normal_(std=0.1)
+    paid = CaptionerModel(dataclasses.replace(config, tag_task_probe_l2=0.5), VOCAB)
+    paid.load_state_dict(free.state_dict())
+    (loss_free, _), (loss_paid, scalars) = free(batch), paid(batch)
+    penalty = 0.5 * float(free.model.tag_head.task_weight.detach().square().sum())
+    assert scalars["task_probe_l2"] == pytest.approx(penalty, rel=1e-5)
+    assert float(loss_paid.detach()) == pytest.approx(float(loss_free.detach()) + penalty, rel=1e-5)
+    with pytest.raises(ValueError, match="tag_task_probe_l2"):
+        tagged_config(tag_task_probe_l2=-1.0)
 
 
 def test_task_probe_config_switch_thesis_preset_and_older_checkpoints(tmp_path):

@@ -95,6 +95,8 @@ class CaptionerConfig(ModelConfig):
             over all tasks at once, the grippers' closed values that tell a mug from a jar or a soda can
             lie 0.07 standard deviations apart; within Pick several (``TaskJointNormalizer``). Only with
             ``tag_trace_probe``.
+        tag_task_probe_l2: Weight of the L2 penalty ``sum(U**2)`` on the per-task probes' weights (added to
+            the loss): each of them reads ~900 trace values of a few hundred episodes.
         tag_copy: Our addition: the heads' answers reach the output layer straight. Each key's
             log-probabilities map linearly to word logits (``W_k log p_k``, learnt), and a gate read off the
             decoder state (``sigmoid(W_g D_hidden)``, one value per key) says at each word which keys to
@@ -172,6 +174,8 @@ class CaptionerConfig(ModelConfig):
     tag_probe_loss: bool = True
     # Add a trace probe per task (per-task standardisation) to the heads' logits (not in the thesis).
     tag_task_probe: bool = False
+    # L2 penalty weight on the per-task probes' weights.
+    tag_task_probe_l2: float = 1e-3
     # Heads' log-probabilities added to the word logits through a per-step gate (not in the thesis).
     tag_copy: bool = True
     # Initialise tag_copy's word maps from the values' own words (else at random; see the docstring).
@@ -254,6 +258,8 @@ class CaptionerConfig(ModelConfig):
                     f"{{'agent': ['left robot', 'right robot']}}. Got {self.tag_classes!r}."
                 )
             self.tag_classes = {k: list(v) for k, v in self.tag_classes.items()}
+        if not isinstance(self.tag_task_probe_l2, (int, float)) or self.tag_task_probe_l2 < 0:
+            raise ValueError(f"`tag_task_probe_l2` must be >= 0. Got {self.tag_task_probe_l2!r}.")
         if self.tag_tasks is not None:
             tasks = self.tag_tasks
             if not isinstance(tasks, dict) or not all(

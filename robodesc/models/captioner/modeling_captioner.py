@@ -35,7 +35,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
-from dataset_builder.language.lexicon import value_words
+from dataset_builder.language.lexicon import content_words, value_words
 from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TAGS, BATCH_TOKENS
 from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
 from robodesc.models.backbones import SmallCNN
@@ -543,6 +543,11 @@ class CaptionerModel(RobodescModel):
                 "probe_acc": p_scalars["tag_acc"],
             }
         loss = loss + self.config.tag_loss_weight * t_loss
+        head = self.model.tag_head
+        if head.task_weight is not None and self.config.tag_task_probe_l2 > 0:
+            penalty = self.config.tag_task_probe_l2 * head.task_weight.square().sum()
+            t_scalars = {**t_scalars, "task_probe_l2": float(penalty.detach())}
+            loss = loss + penalty
         return loss, {**scalars, "caption_loss": scalars["loss"], "loss": float(loss.detach()), **t_scalars}
 
     @torch.no_grad()
@@ -600,7 +605,7 @@ class CaptionerModel(RobodescModel):
             )
         classes = self.config.tag_classes
         ids = {
-            key: {v: {self.vocab.id_of(w) for w in value_words(v) if w in self.vocab} for v in values}
+            key: {v: {self.vocab.id_of(w) for w in content_words(v) if w in self.vocab} for v in values}
             for key, values in classes.items()
         }
         banned = torch.zeros(memory.init_hidden.shape[0], self.config.vocab_size, dtype=torch.bool)
