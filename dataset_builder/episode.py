@@ -134,6 +134,7 @@ def run_episode(
     impl.yaw_offset = perturbation.yaw
     spec = impl.sample(rng, (choices or Choices()).for_task(task))
     spec.seed = seed
+    world.set_substeps(impl.substeps)  # Pick and Exchange share a world but not their timestep
     world.reset()  # restores the default lighting too
     if perturbation.light is not None:
         world.set_lighting(perturbation.light)
@@ -155,6 +156,8 @@ def run_episode(
                     t_render += time.perf_counter() - t1
             world.step(action)
         success, reason = impl.check_success(world, spec)
+        if world.unstable:  # MuJoCo reset the state mid-episode: whatever the check saw, it is no episode
+            success, reason = False, "simulation unstable (NaN or huge joint acceleration)"
     except PlanningError as e:
         reason = f"planning failed: {e}"
     t_sim = time.perf_counter() - t0 - t_render

@@ -152,6 +152,9 @@ class TaskBase:
     # Model names of the objects the task's world compiles (World(include=...)), and its particles.
     objects: tuple[str, ...] = ()
     n_particles: int = 0
+    # Physics steps per 20 Hz control step (25: the 2 ms default). Fewer, longer steps are faster; a task
+    # takes them only where its expert was measured as reliable with them (bench/experts.py).
+    substeps: int = 25
     shapes: SceneShapes = STANDARD_SHAPES
     yaw_offset: float = 0.0
 

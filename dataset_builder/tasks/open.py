@@ -63,6 +63,8 @@ class OpenTask(TaskBase):
     name = Task.OPEN
     max_steps = 300
     objects = (PAN, LID)
+    # 3.125 ms physics steps: 199/200 over seeds 0-199, as at 2 ms (one IK planning failure).
+    substeps = 16
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> OpenSpec:
         agent = pick_agent(rng)

@@ -36,6 +36,8 @@ class PickTask(TaskBase):
     name = Task.PICK
     max_steps = 200
     objects = GRASPABLE
+    # 3.125 ms physics steps: 200/200 over seeds 0-199 (bench/experts.py), 1.6x faster than 2 ms.
+    substeps = 16
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> PickSpec:
         agent = pick_agent(rng)

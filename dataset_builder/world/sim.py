@@ -25,7 +25,7 @@ from dataset_builder.world.objects import SceneShapes
 from dataset_builder.world.scene import FRONT_CAMERA, TABLE_TOP_Z, BimanualTable
 
 CONTROL_HZ = 20
-TIMESTEP = 0.002
+TIMESTEP = 0.002  # the default physics step; a task may take fewer, longer ones (`World.set_substeps`)
 N_SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))
 GRIPPER_CLOSED_CTRL = 0.8  # Robotiq85 finger_joint range 0..0.8 (0 = open)
 RENDER_MSAA = 0  # offscreen multisamples (see `World.render`)
@@ -129,6 +129,7 @@ class World:
         self.m: mujoco.MjModel = self.env.sim.model._model
         self.d: mujoco.MjData = self.env.sim.data._data
         self.m.opt.timestep = TIMESTEP
+        self.substeps = N_SUBSTEPS
         self.m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         if self.env.particles:
             # Pour's particles in contact make Newton's dense Hessian the cost of a step (5.7 of 7.9 s of
@@ -328,6 +329,23 @@ class World:
         h.specular[:] = np.clip(d["head_specular"] * rgb, 0.0, 1.0)
 
     # ----------------------------------------------------------------------------------------- stepping
+    def set_substeps(self, substeps: int) -> None:
+        """Physics steps per 20 Hz control step: the timestep becomes ``1 / (20 * substeps)`` seconds.
+
+        Raises:
+            ValueError: If ``substeps`` is not a positive integer.
+        """
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+            raise ValueError(f"`substeps` must be a positive integer. Got {substeps!r}.")
+        self.substeps = substeps
+        self.m.opt.timestep = 1.0 / (CONTROL_HZ * substeps)
+
+    @property
+    def unstable(self) -> bool:
+        """Whether MuJoCo met a NaN/huge acceleration since the last `reset` (it then resets the state by
+        itself and carries on, so an episode must not be judged by what follows)."""
+        return self.d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
+
     def step(self, action: np.ndarray, n: int = 1) -> None:
         """Runs `n` 20 Hz control steps towards a 14-d action (left arm first, gripper = opening 0..1)."""
         for side, off in ((Agent.LEFT, 0), (Agent.RIGHT, 7)):
@@ -336,7 +354,7 @@ class World:
             self.d.ctrl[arm.grip_act] = GRIPPER_CLOSED_CTRL * (
                 1.0 - float(np.clip(action[off + 6], 0.0, 1.0))
             )
-        mujoco.mj_step(self.m, self.d, nstep=N_SUBSTEPS * n)
+        mujoco.mj_step(self.m, self.d, nstep=self.substeps * n)
 
     def state(self) -> np.ndarray:
         """The 14-d observation: joint angles + gripper opening per arm, left arm first (float32)."""

@@ -15,6 +15,8 @@ give every tag its own loss and hand their predictions to the decoder:
         logits_k = W_k tanh(p_k) + U_k [vec(J); max_t J; min_t J]                    (B, n_k)
         optional per-task probe (J^a: the raw trace standardised with task a's statistics):
         logits_k += sum_a P(a) (U_k^a [vec(J^a); max_t J^a; min_t J^a] + c_k^a)     (B, n_k)
+        optional grasp-width probe (g: each gripper's min over time of the raw trace, on Gaussian bins):
+        logits_k += sum_a P(a) G_k^a bins(g)                                          (B, n_k)
         t_k = softmax(logits_k) E_k         a soft tag embedding                     (B, H)
     the decoder attends to {t_k} as a third context beside C_i and C_j
 
@@ -47,6 +49,10 @@ from robodesc.models.normalize import TaskJointNormalizer
 
 # Target of a tag an episode does not have.
 IGNORE_TAG = -100
+# Gripper openings in the 14-D trace (left arm first: 6 joints + gripper per arm), and their range
+# (1 = open; the Robotiq fingers overshoot to ~1.034) that the grasp-width bins cover.
+GRIPPER_CHANNELS = (6, 13)
+GRASP_RANGE = (-0.05, 1.1)
 # Keys of the stored tags that are not predicted ("task" repeats "action").
 SKIPPED_KEYS = frozenset({"task"})
 
@@ -113,6 +119,10 @@ class TagHead(nn.Module):
         task_probe: Also add a trace probe per task: the raw trace standardised with each task's own
             statistics (``TaskJointNormalizer``), one softmax regression per task, mixed by the heads'
             probability of each action (detached). Needs ``trace_steps`` and an "action" key.
+        grasp_bins: Also add a grasp-width probe per task (0: none): each gripper's most-closed value over
+            the raw trace (how far it closed on what it held), encoded on this many Gaussian bins over
+            the gripper's range, one linear map per task, mixed like the per-task probe. Needs
+            ``joint_dim`` and an "action" key.
     """
 
     def __init__(
@@ -123,9 +133,15 @@ class TagHead(nn.Module):
         trace_width: int = 64,
         trace_steps: int = 0,
         task_probe: bool = False,
+        grasp_bins: int = 0,
     ) -> None:
         super().__init__()
         self.keys = list(classes)
+        if grasp_bins and not joint_dim:
+            raise ValueError("A grasp-width probe needs the joint trace (`joint_dim`).")
+        if grasp_bins and "action" not in self.keys:
+            keys = self.keys
+            raise ValueError(f"A grasp-width probe needs an 'action' tag key; the tag keys are {keys}.")
         if task_probe and not (joint_dim and trace_steps):
             raise ValueError("A per-task trace probe needs the joint trace (`joint_dim` and `trace_steps`).")
         if task_probe and "action" not in self.keys:
@@ -148,8 +164,18 @@ class TagHead(nn.Module):
         self.probe = (
             nn.Linear((trace_steps + 2) * joint_dim, sum(sizes)) if joint_dim and trace_steps else None
         )
-        self.action_key = self.keys.index("action") if task_probe else None
-        n_tasks = len(classes["action"]) if task_probe else 0
+        self.action_key = self.keys.index("action") if task_probe or grasp_bins else None
+        n_tasks = len(classes["action"]) if task_probe or grasp_bins else 0
+        self.register_buffer(
+            "grasp_centers",
+            torch.linspace(*GRASP_RANGE, grasp_bins) if grasp_bins else None,
+            persistent=False,
+        )
+        self.grasp_weight = (
+            nn.Parameter(torch.zeros(n_tasks, len(GRIPPER_CHANNELS) * grasp_bins, sum(sizes)))
+            if grasp_bins
+            else None
+        )
         n_features = (trace_steps + 2) * joint_dim
         self.task_norm = TaskJointNormalizer(n_tasks, trace_steps, joint_dim) if task_probe else None
         # per task a: features (F,) -> every key's logits (S,), started at 0 like a fresh regression
@@ -210,6 +236,13 @@ class TagHead(nn.Module):
                     raise ValueError("This TagHead has a per-task trace probe: pass `raw_trace` (B, T, D).")
                 by_task = self.task_probe_logits(raw_trace, logits[self.action_key] + direct[self.action_key])
                 direct = [d + t for d, t in zip(direct, by_task.split(self.sizes, dim=-1), strict=True)]
+        if self.grasp_weight is not None:
+            if raw_trace is None:
+                raise ValueError("This TagHead has a grasp-width probe: pass `raw_trace` (B, T, D).")
+            action = logits[self.action_key] + (direct[self.action_key] if direct is not None else 0.0)
+            grasp = self.grasp_logits(raw_trace, action).split(self.sizes, dim=-1)
+            direct = list(grasp) if direct is None else [d + g for d, g in zip(direct, grasp, strict=True)]
+        if direct is not None:
             logits = [lg + d for lg, d in zip(logits, direct, strict=True)]
         embedded = torch.stack(
             [emb(lg.softmax(dim=-1)) for lg, emb in zip(logits, self.embeddings, strict=True)], dim=1
@@ -223,8 +256,25 @@ class TagHead(nn.Module):
         z = self.task_norm(raw_trace)  # (B, A, T, D)
         features = torch.cat([z.flatten(2), z.amax(dim=2), z.amin(dim=2)], dim=2)  # (B, A, F)
         per_task = torch.einsum("baf,afs->bas", features, self.task_weight) + self.task_bias  # (B, A, S)
-        weights = action_logits.detach().float().softmax(dim=-1).to(per_task.dtype)  # (B, A)
-        return (weights[:, :, None] * per_task).sum(dim=1)  # (B, S)
+        return _mix_by_action(per_task, action_logits)
+
+    def grasp_features(self, raw_trace: Tensor) -> Tensor:
+        """(B, 2 * bins): each gripper's most-closed value over the trace on Gaussian bins (sum ~1 each)."""
+        closed = raw_trace[..., list(GRIPPER_CHANNELS)].amin(dim=1).clamp(*GRASP_RANGE)  # (B, 2)
+        width = self.grasp_centers[1] - self.grasp_centers[0]
+        bins = torch.exp(-0.5 * ((closed[..., None] - self.grasp_centers) / width) ** 2)  # (B, 2, bins)
+        return (bins / bins.sum(dim=-1, keepdim=True).clamp_min(1e-6)).flatten(1)
+
+    def grasp_logits(self, raw_trace: Tensor, action_logits: Tensor) -> Tensor:
+        """(B, S) every key's logits from the per-task grasp-width probes, weighed by P(action)."""
+        per_task = torch.einsum("bf,afs->bas", self.grasp_features(raw_trace), self.grasp_weight)  # (B, A, S)
+        return _mix_by_action(per_task, action_logits)
+
+
+def _mix_by_action(per_task: Tensor, action_logits: Tensor) -> Tensor:
+    """(B, A, S) per-task logits -> (B, S), weighed by the heads' P(action) (detached: it steers only)."""
+    weights = action_logits.detach().float().softmax(dim=-1).to(per_task.dtype)  # (B, A)
+    return (weights[:, :, None] * per_task).sum(dim=1)
 
 
 def tag_loss(logits: Sequence[Tensor], targets: Tensor) -> tuple[Tensor, dict[str, float]]:

@@ -62,6 +62,11 @@ def test_provenance_regenerates_an_episode(recorded):
     cfg, root, _ = recorded
     prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
     assert prov["versions"]["robosuite"] == "1.5.1" and prov["episodes_done"] == 3
+    from dataset_builder.tasks import TASKS
+
+    timestep = prov["scene"]["timestep"]  # per task: each runs its own physics step
+    assert set(timestep) == set(prov["record_config"]["tasks_resolved"])
+    assert all(timestep[t] == pytest.approx(1 / (20 * TASKS[t].substeps)) for t in timestep)
     ds = _load(root)
     ep0 = ds.meta.episodes[0]
     first = ds[int(ep0["dataset_from_index"])]

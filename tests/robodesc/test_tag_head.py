@@ -569,15 +569,13 @@ def test_task_probe_config_switch_thesis_preset_and_older_checkpoints(tmp_path):
     assert CaptionerModel.from_pretrained(tmp_path / "old").config.tag_task_probe is False
 
 
-def _heads_read_pick_object_squeezed_by_pour(task_probe: bool, steps: int = 150) -> float:
+def _heads_read_pick_object_squeezed_by_pour(steps: int = 150, **options) -> float:
     """Pick's object is a 0.05 shift of one channel that Pour moves by up to 3; share of picks named right."""
     from robodesc.models.normalize import fit_joint_normalizers, fit_task_normalizers
 
     torch.manual_seed(0)
     classes = tag_classes_of([*TAGS, {**PICK, "object": "glass"}])
-    config = small_config(
-        tag_classes=classes, modality="control", dropout=0.0, tag_task_probe=task_probe, tag_trace_width=0
-    )
+    config = small_config(tag_classes=classes, modality="control", dropout=0.0, tag_trace_width=0, **options)
     model = CaptionerModel(config, VOCAB)
     g = torch.Generator().manual_seed(1)
     actions = config.tag_classes["action"]
@@ -598,7 +596,7 @@ def _heads_read_pick_object_squeezed_by_pour(task_probe: bool, steps: int = 150)
     fit_batch, fit_tags = batch_of(400)
     fit_joint_normalizers(model, fit_batch[BATCH_JOINTS])
     task_ids = torch.tensor([actions.index(t["action"]) for t in fit_tags])
-    assert fit_task_normalizers(model, fit_batch[BATCH_JOINTS], task_ids) == int(task_probe)
+    assert fit_task_normalizers(model, fit_batch[BATCH_JOINTS], task_ids) == int(config.tag_task_probe)
     _train_heads(model, batch_of, steps)
     batch, tags = batch_of(200)
     with torch.no_grad():
@@ -608,5 +606,42 @@ def _heads_read_pick_object_squeezed_by_pour(task_probe: bool, steps: int = 150)
 
 
 def test_task_probe_learns_a_tag_the_global_statistics_squeeze():
-    assert _heads_read_pick_object_squeezed_by_pour(task_probe=True) >= 0.95
-    assert _heads_read_pick_object_squeezed_by_pour(task_probe=False) < 0.8
+    assert _heads_read_pick_object_squeezed_by_pour(tag_task_probe=True) >= 0.95
+    assert _heads_read_pick_object_squeezed_by_pour(tag_task_probe=False) < 0.8
+
+
+def test_grasp_probe_reads_how_far_the_gripper_closed():
+    """The same squeezed tag, read off the gripper channel's most-closed value on bins."""
+    assert _heads_read_pick_object_squeezed_by_pour(steps=300, tag_grasp_bins=256) >= 0.95
+    assert _heads_read_pick_object_squeezed_by_pour(steps=300) < 0.8
+
+
+def test_grasp_features_put_each_grippers_most_closed_value_on_its_bin():
+    from robodesc.models.tag_head import GRASP_RANGE, GRIPPER_CHANNELS
+
+    classes = tag_classes_of(TAGS)
+    head = TagHead(16, classes, joint_dim=14, trace_width=0, grasp_bins=24)
+    raw = torch.ones(3, 10, 14)
+    raw[0, 4, 6], raw[0, 7, 13] = 0.6, 0.3  # the left gripper closed to 0.6 once, the right to 0.3
+    raw[1, :, 6] = -3.0  # below the range: the first bin, not nothing
+    raw[2, 2, 13] = 0.6
+    bins = head.grasp_features(raw).view(3, 2, 24)
+    torch.testing.assert_close(bins.sum(-1), torch.ones(3, 2))
+    centers = torch.linspace(*GRASP_RANGE, 24)
+    nearest = lambda v: int((centers - v).abs().argmin())  # noqa: E731
+    assert bins[0].argmax(-1).tolist() == [nearest(0.6), nearest(0.3)]
+    assert bins[1, 0].argmax() == 0 and bins[2, 1].argmax() == nearest(0.6) == bins[0, 0].argmax()
+    assert GRIPPER_CHANNELS == (6, 13)
+    with pytest.raises(ValueError, match="raw_trace"):
+        head(torch.randn(3, 7, 16), torch.randn(3, 16), raw)
+    with pytest.raises(ValueError, match="action"):
+        TagHead(16, {"agent": ["a", "b"]}, joint_dim=14, grasp_bins=8)
+    with pytest.raises(ValueError, match="joint trace"):
+        TagHead(16, classes, grasp_bins=8)
+    with pytest.raises(ValueError, match="tag_grasp_bins"):
+        small_config(tag_grasp_bins=1)
+    assert CaptionerModel(tagged_config(tag_grasp_bins=8)).model.tag_head.grasp_weight is not None
+    assert (
+        CaptionerModel(tagged_config(tag_grasp_bins=8, modality="image")).model.tag_head.grasp_weight is None
+    )
+    assert CaptionerConfig.preset("thesis").tag_grasp_bins == 0

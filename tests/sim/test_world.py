@@ -168,3 +168,46 @@ def test_different_seeds_differ(world):
     b = run_episode(world, Task.PICK, 2, render=False)
     assert json.dumps(a.spec.to_dict()) != json.dumps(b.spec.to_dict())
     assert hashlib.sha1(a.states.tobytes()).digest() != hashlib.sha1(b.states.tobytes()).digest()
+
+
+def test_each_task_steps_its_own_physics_timestep_in_a_shared_world(world):
+    """Pick and Exchange share one compiled world; each episode runs at its task's substeps, whatever ran
+    before, so a Pick episode is the same after an Exchange one as on its own."""
+    from dataset_builder.episode import run_episode
+    from dataset_builder.tasks import TASKS
+    from dataset_builder.world.sim import CONTROL_HZ
+
+    assert TASKS[Task.PICK].substeps == 16 and TASKS[Task.EXCHANGE].substeps == 25
+    first = run_episode(world, Task.PICK, 5, render=False)
+    assert world.substeps == 16 and world.m.opt.timestep == pytest.approx(1 / (CONTROL_HZ * 16))
+    run_episode(world, Task.EXCHANGE, 6, render=False)
+    assert world.substeps == 25 and world.m.opt.timestep == pytest.approx(0.002)
+    again = run_episode(world, Task.PICK, 5, render=False)
+    assert np.array_equal(first.states, again.states) and first.success and again.success
+    with pytest.raises(ValueError, match="substeps"):
+        world.set_substeps(0)
+
+
+def test_an_episode_through_a_simulator_blow_up_is_a_failure(world, monkeypatch):
+    """MuJoCo resets the state by itself after a NaN acceleration; the episode must not count as done."""
+    import mujoco
+
+    from dataset_builder.episode import run_episode
+    from policies_free_scripts import pick as pick_expert
+
+    real = pick_expert.expert
+
+    def blows_up(world, spec):
+        for t, action in enumerate(real(world, spec)):
+            if t == 5:
+                world.d.qacc_warmstart[:] = np.nan  # what an unstable contact leaves behind
+                world.d.qvel[0] = np.inf
+            yield action
+
+    assert not world.unstable
+    monkeypatch.setattr(pick_expert, "expert", blows_up)
+    ep = run_episode(world, Task.PICK, 11, render=False)
+    assert world.d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
+    assert not ep.success and "unstable" in ep.reason and ep.tags == {}
+    world.reset()
+    assert not world.unstable

@@ -97,6 +97,12 @@ class CaptionerConfig(ModelConfig):
             ``tag_trace_probe``.
         tag_task_probe_l2: Weight of the L2 penalty ``sum(U**2)`` on the per-task probes' weights (added to
             the loss): each of them reads ~900 trace values of a few hundred episodes.
+        tag_grasp_bins: Our addition (0 = off): the heads add a grasp-width probe per task, each
+            gripper's most-closed value over the raw trace on this many Gaussian bins, one linear map per
+            task mixed by the heads' action probability. How far a gripper closes is the width of what it
+            holds: at Pick's grasp the mug, soda can and jar close it to 0.637, 0.612 and 0.650 (each
+            within 0.002 over the v3 training episodes) but standardised with the rest of the trace the
+            three lie a few hundredths of a deviation apart. Only with joints.
         tag_copy: Our addition: the heads' answers reach the output layer straight. Each key's
             log-probabilities map linearly to word logits (``W_k log p_k``, learnt), and a gate read off the
             decoder state (``sigmoid(W_g D_hidden)``, one value per key) says at each word which keys to
@@ -176,6 +182,8 @@ class CaptionerConfig(ModelConfig):
     tag_task_probe: bool = False
     # L2 penalty weight on the per-task probes' weights.
     tag_task_probe_l2: float = 1e-3
+    # Gaussian bins of the heads' grasp-width probe (0 = none; not in the thesis).
+    tag_grasp_bins: int = 0
     # Heads' log-probabilities added to the word logits through a per-step gate (not in the thesis).
     tag_copy: bool = True
     # Initialise tag_copy's word maps from the values' own words (else at random; see the docstring).
@@ -258,6 +266,14 @@ class CaptionerConfig(ModelConfig):
                     f"{{'agent': ['left robot', 'right robot']}}. Got {self.tag_classes!r}."
                 )
             self.tag_classes = {k: list(v) for k, v in self.tag_classes.items()}
+        if (
+            isinstance(self.tag_grasp_bins, bool)
+            or not isinstance(self.tag_grasp_bins, int)
+            or not (self.tag_grasp_bins == 0 or self.tag_grasp_bins >= 2)
+        ):
+            raise ValueError(
+                f"`tag_grasp_bins` must be 0 (off) or an integer >= 2. Got {self.tag_grasp_bins!r}."
+            )
         if not isinstance(self.tag_task_probe_l2, (int, float)) or self.tag_task_probe_l2 < 0:
             raise ValueError(f"`tag_task_probe_l2` must be >= 0. Got {self.tag_task_probe_l2!r}.")
         if self.tag_tasks is not None:
@@ -368,6 +384,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "tag_copy_init": False,
         "tag_probe_loss": False,
         "tag_task_probe": False,
+        "tag_grasp_bins": 0,
         "image_dropout": 0.0,
     },
 }

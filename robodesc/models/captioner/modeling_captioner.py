@@ -277,6 +277,7 @@ class Captioner(nn.Module):
                 trace_width=config.tag_trace_width,
                 trace_steps=config.n_joint_steps if config.tag_trace_probe else 0,
                 task_probe=config.tag_task_probe and config.tag_trace_probe and config.uses_joints,
+                grasp_bins=config.tag_grasp_bins if config.uses_joints else 0,
             )
             if config.uses_tag_head
             else None
@@ -469,6 +470,7 @@ class CaptionerModel(RobodescModel):
         "tag_copy_by_task": False,
         "tag_probe_loss": False,
         "tag_task_probe": False,
+        "tag_grasp_bins": 0,
         "image_dropout": 0.0,
     }
 
