@@ -6,8 +6,9 @@ For each (task, tag) pair below, a softmax regression on the whole trace (resamp
 standardised per (step, joint) with the statistics of the task's training episodes, as the captioner's
 per-task probe reads it, ``--model.tag_task_probe``) is fitted on the training episodes and scored on the
 test episodes; once more on the trace standardised with the statistics of all training episodes (every
-task: what the captioner's joint encoder reads), and on the raw trace. Prints one line per pair with the
-three test accuracies. This is where the README's probe numbers come from.
+task: what the captioner's joint encoder reads), on the raw trace, and on the grasp-width features alone
+(each gripper's most-closed value on `--grasp-bins` bins, ``--model.tag_grasp_bins``). Prints one line per
+pair with the four test accuracies. This is where the README's probe numbers come from.
 
 With `--gru`, two small recurrent readers of the standardised trace are trained per pair as the
 captioner's joint encoder is (ReLU(Linear) -> GRU of width 256, minibatches of 6 for 1,200 Adam steps at
@@ -44,6 +45,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=64, help="trace length after resampling")
     p.add_argument("--iters", type=int, default=300, help="full-batch Adam steps")
     p.add_argument("--gru", action="store_true", help="also train GRU readers (last state vs max-pool)")
+    p.add_argument("--grasp-bins", type=int, default=256, help="bins of the grasp-width features")
     args = p.parse_args()
 
     import torch
@@ -51,6 +53,7 @@ def main() -> None:
 
     from robodesc.data.episodes import DatasetConfig, EpisodeIndex, resample_joints
     from robodesc.models.normalize import JointNormalizer
+    from robodesc.models.tag_head import TagHead
 
     torch.manual_seed(0)
     indexes = {
@@ -64,6 +67,10 @@ def main() -> None:
         traces = torch.stack([resample_joints(index.joints(i), args.steps) for i, _ in rows])
         return traces, [t[key] for _, t in rows]
 
+    # the captioner's grasp-width features (--model.tag_grasp_bins): each gripper's most-closed value on bins
+    grasp = TagHead(
+        8, {"action": ["-"]}, joint_dim=14, trace_width=0, grasp_bins=args.grasp_bins
+    ).grasp_features
     train_index = indexes["train"]
     every = torch.stack([resample_joints(train_index.joints(i), args.steps) for i in range(len(train_index))])
     overall = JointNormalizer(args.steps, every.shape[-1])
@@ -77,7 +84,13 @@ def main() -> None:
         norm = JointNormalizer(args.steps, x_tr.shape[-1])
         norm.fit(x_tr)
         accs = {}
-        for name, f in (("standardised", norm), ("all_tasks_std", overall), ("raw", lambda x: x)):
+        features = (
+            ("standardised", norm),
+            ("all_tasks_std", overall),
+            ("raw", lambda x: x),
+            ("grasp", grasp),
+        )
+        for name, f in features:
             a, b = f(x_tr).flatten(1), f(x_te).flatten(1)
             w = torch.zeros(a.shape[1], len(classes), requires_grad=True)
             bias = torch.zeros(len(classes), requires_grad=True)
@@ -95,7 +108,7 @@ def main() -> None:
         print(
             f"{task:5s} {key:10s} classes={len(classes):2d} train={len(y_tr):4d} test={len(y_te):3d} "
             f"standardised={accs['standardised']:.3f} all_tasks_std={accs['all_tasks_std']:.3f} "
-            f"raw={accs['raw']:.3f}{extra}",
+            f"raw={accs['raw']:.3f} grasp={accs['grasp']:.3f}{extra}",
             flush=True,
         )
 

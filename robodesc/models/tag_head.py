@@ -53,6 +53,8 @@ IGNORE_TAG = -100
 # (1 = open; the Robotiq fingers overshoot to ~1.034) that the grasp-width bins cover.
 GRIPPER_CHANNELS = (6, 13)
 GRASP_RANGE = (-0.05, 1.1)
+# Tag keys that name what a gripper holds: those the grasp-width probe answers for.
+GRASP_KEYS = ("object", "object1")
 # Keys of the stored tags that are not predicted ("task" repeats "action").
 SKIPPED_KEYS = frozenset({"task"})
 
@@ -123,6 +125,8 @@ class TagHead(nn.Module):
             the raw trace (how far it closed on what it held), encoded on this many Gaussian bins over
             the gripper's range, one linear map per task, mixed like the per-task probe. Needs
             ``joint_dim`` and an "action" key.
+        grasp_keys: The keys the grasp-width probe answers for (what is held; keys absent from
+            ``classes`` are ignored). On every key, its bins learnt Pour's quantity per training episode.
     """
 
     def __init__(
@@ -134,6 +138,7 @@ class TagHead(nn.Module):
         trace_steps: int = 0,
         task_probe: bool = False,
         grasp_bins: int = 0,
+        grasp_keys: Sequence[str] = GRASP_KEYS,
     ) -> None:
         super().__init__()
         self.keys = list(classes)
@@ -175,6 +180,10 @@ class TagHead(nn.Module):
             nn.Parameter(torch.zeros(n_tasks, len(GRIPPER_CHANNELS) * grasp_bins, sum(sizes)))
             if grasp_bins
             else None
+        )
+        answers = [k in grasp_keys for k, n in zip(self.keys, sizes, strict=True) for _ in range(n)]
+        self.register_buffer(
+            "grasp_columns", torch.tensor(answers, dtype=torch.bool) if grasp_bins else None, persistent=False
         )
         n_features = (trace_steps + 2) * joint_dim
         self.task_norm = TaskJointNormalizer(n_tasks, trace_steps, joint_dim) if task_probe else None
@@ -266,8 +275,9 @@ class TagHead(nn.Module):
         return (bins / bins.sum(dim=-1, keepdim=True).clamp_min(1e-6)).flatten(1)
 
     def grasp_logits(self, raw_trace: Tensor, action_logits: Tensor) -> Tensor:
-        """(B, S) every key's logits from the per-task grasp-width probes, weighed by P(action)."""
-        per_task = torch.einsum("bf,afs->bas", self.grasp_features(raw_trace), self.grasp_weight)  # (B, A, S)
+        """(B, S) the grasp keys' logits of the per-task grasp probes (0 elsewhere), mixed by P(action)."""
+        weight = self.grasp_weight * self.grasp_columns  # the other keys' columns stay 0 (no gradient)
+        per_task = torch.einsum("bf,afs->bas", self.grasp_features(raw_trace), weight)  # (B, A, S)
         return _mix_by_action(per_task, action_logits)
 
 

@@ -575,6 +575,7 @@ def _heads_read_pick_object_squeezed_by_pour(steps: int = 150, **options) -> flo
 
     torch.manual_seed(0)
     classes = tag_classes_of([*TAGS, {**PICK, "object": "glass"}])
+    options = {"tag_grasp_bins": 0, "tag_task_probe": False, **options}  # only the probe under test
     config = small_config(tag_classes=classes, modality="control", dropout=0.0, tag_trace_width=0, **options)
     model = CaptionerModel(config, VOCAB)
     g = torch.Generator().manual_seed(1)
@@ -645,3 +646,11 @@ def test_grasp_features_put_each_grippers_most_closed_value_on_its_bin():
         CaptionerModel(tagged_config(tag_grasp_bins=8, modality="image")).model.tag_head.grasp_weight is None
     )
     assert CaptionerConfig.preset("thesis").tag_grasp_bins == 0
+    # it answers for the held object's keys only: Pour's quantity is not read off a grasp
+    with torch.no_grad():
+        head.grasp_weight.normal_()
+    action = torch.tensor([[5.0, -5.0]]).expand(3, 2)
+    out = dict(zip(head.keys, head.grasp_logits(raw, action).split(head.sizes, dim=-1), strict=True))
+    assert (
+        out["object"].abs().sum() > 0 and out["quantity"].abs().sum() == 0 and out["agent"].abs().sum() == 0
+    )

@@ -102,7 +102,11 @@ class CaptionerConfig(ModelConfig):
             task mixed by the heads' action probability. How far a gripper closes is the width of what it
             holds: at Pick's grasp the mug, soda can and jar close it to 0.637, 0.612 and 0.650 (each
             within 0.002 over the v3 training episodes) but standardised with the rest of the trace the
-            three lie a few hundredths of a deviation apart. Only with joints.
+            three lie a few hundredths of a deviation apart; on its own it names Pick's and Exchange's
+            object in 100% of the test episodes (``bench/joint_probe.py``). It answers only for the keys
+            of what is held (``tag_head.GRASP_KEYS``: object, object1): answering for every key, its bins
+            learnt Pour's quantity per training episode (quantity 72.5-77.5% on test, against 90%).
+            Only with joints; ``preset("thesis")`` turns it off.
         tag_copy: Our addition: the heads' answers reach the output layer straight. Each key's
             log-probabilities map linearly to word logits (``W_k log p_k``, learnt), and a gate read off the
             decoder state (``sigmoid(W_g D_hidden)``, one value per key) says at each word which keys to
@@ -183,7 +187,7 @@ class CaptionerConfig(ModelConfig):
     # L2 penalty weight on the per-task probes' weights.
     tag_task_probe_l2: float = 1e-3
     # Gaussian bins of the heads' grasp-width probe (0 = none; not in the thesis).
-    tag_grasp_bins: int = 0
+    tag_grasp_bins: int = 256
     # Heads' log-probabilities added to the word logits through a per-step gate (not in the thesis).
     tag_copy: bool = True
     # Initialise tag_copy's word maps from the values' own words (else at random; see the docstring).
