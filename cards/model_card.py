@@ -33,8 +33,9 @@ ARCHITECTURES = {
         "from the joint GRU's last state; teacher forcing, beam search. Our additions, each a config field "
         "below (all off in the thesis preset): a linear summary and the max-pool of the joint trace "
         "(`trace_summary`, `joint_max_pool`); auxiliary tag heads the decoder attends to (`tag_head`), whose "
-        "answers a per-word gate adds to the word logits (`tag_copy`) and whose trace probe has a loss of "
-        "its own (`tag_probe_loss`); all image regions of a training example zeroed at random "
+        "answers a per-word gate adds to the word logits (`tag_copy`), whose trace probe has a loss of "
+        "its own (`tag_probe_loss`) and which read how far each gripper closed, on bins, to name what it "
+        "held (`tag_grasp_bins`); all image regions of a training example zeroed at random "
         "(`image_dropout`)."
     ),
     "m2t": (

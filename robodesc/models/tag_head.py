@@ -53,8 +53,9 @@ IGNORE_TAG = -100
 # (1 = open; the Robotiq fingers overshoot to ~1.034) that the grasp-width bins cover.
 GRIPPER_CHANNELS = (6, 13)
 GRASP_RANGE = (-0.05, 1.1)
-# Tag keys that name what a gripper holds: those the grasp-width probe answers for.
-GRASP_KEYS = ("object", "object1")
+# Tag keys the grasp-width probe answers for: the object Pick and Exchange hold (not Pour's container,
+# whose side grasp closes less consistently; see CaptionerConfig.tag_grasp_bins).
+GRASP_KEYS = ("object",)
 # Keys of the stored tags that are not predicted ("task" repeats "action").
 SKIPPED_KEYS = frozenset({"task"})
 

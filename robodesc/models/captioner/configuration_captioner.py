@@ -103,9 +103,11 @@ class CaptionerConfig(ModelConfig):
             holds: at Pick's grasp the mug, soda can and jar close it to 0.637, 0.612 and 0.650 (each
             within 0.002 over the v3 training episodes) but standardised with the rest of the trace the
             three lie a few hundredths of a deviation apart; on its own it names Pick's and Exchange's
-            object in 100% of the test episodes (``bench/joint_probe.py``). It answers only for the keys
-            of what is held (``tag_head.GRASP_KEYS``: object, object1): answering for every key, its bins
-            learnt Pour's quantity per training episode (quantity 72.5-77.5% on test, against 90%).
+            object in 100% of the test episodes (``bench/joint_probe.py``). It answers only for Pick's and
+            Exchange's object (``tag_head.GRASP_KEYS``): answering for every key, its bins learnt Pour's
+            quantity per training episode (quantity 72.5-77.5% on test, against 90%); answering for Pour's
+            container too (``object1``, which these features name in 57.5% of the test pours: the side
+            grasp closes less consistently), Pour fell to 55% All (the container wrong in 8 of 40).
             Only with joints; ``preset("thesis")`` turns it off.
         tag_copy: Our addition: the heads' answers reach the output layer straight. Each key's
             log-probabilities map linearly to word logits (``W_k log p_k``, learnt), and a gate read off the
