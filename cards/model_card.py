@@ -34,8 +34,8 @@ ARCHITECTURES = {
         "below (all off in the thesis preset): a linear summary and the max-pool of the joint trace "
         "(`trace_summary`, `joint_max_pool`); auxiliary tag heads the decoder attends to (`tag_head`), whose "
         "answers a per-word gate adds to the word logits (`tag_copy`), whose trace probe has a loss of "
-        "its own (`tag_probe_loss`) and which read how far each gripper closed, on bins, to name what it "
-        "held (`tag_grasp_bins`); all image regions of a training example zeroed at random "
+        "its own (`tag_probe_loss`) and which, optionally, read how far each gripper closed, on bins, to "
+        "name what it held (`tag_grasp_bins`); all image regions of a training example zeroed at random "
         "(`image_dropout`)."
     ),
     "m2t": (

@@ -167,7 +167,7 @@ def test_cli_flags_and_bad_dataset(trained_checkpoint, recorded, tmp_path, caplo
     heads = json.loads((out / "heads" / "results.json").read_text())
     assert rc == 0 and heads["heads_decide"] == ["quantity"]
     rc = main(
-        [f"--checkpoint={trained_checkpoint}", f"--dataset.root={recorded.test}", "--heads_decide=[color]"]
+        [f"--checkpoint={trained_checkpoint}", f"--dataset.root={recorded.test}", "--heads_decide=[agent]"]
     )
     assert rc == 2 and "heads_decide" in caplog.text
     rc = main(

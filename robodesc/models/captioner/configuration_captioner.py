@@ -108,7 +108,11 @@ class CaptionerConfig(ModelConfig):
             quantity per training episode (quantity 72.5-77.5% on test, against 90%); answering for Pour's
             container too (``object1``, which these features name in 57.5% of the test pours: the side
             grasp closes less consistently), Pour fell to 55% All (the container wrong in 8 of 40).
-            Only with joints; ``preset("thesis")`` turns it off.
+            Off by default: with 256 bins on the object key, the both row (1,800 steps, beam 5) had its
+            heads name Pick's and Exchange's object in 97.5% of the test episodes, but its sentences still
+            in 80% and 90% of Pick's and Exchange's (86.0% All, against 89.0% without); decoded with
+            ``heads_decide=["object"]`` Pick and Exchange reach 95% each and All 90.0% (without the probe:
+            90.5%), Pour (60%) being what is left. Only with joints.
         tag_copy: Our addition: the heads' answers reach the output layer straight. Each key's
             log-probabilities map linearly to word logits (``W_k log p_k``, learnt), and a gate read off the
             decoder state (``sigmoid(W_g D_hidden)``, one value per key) says at each word which keys to
@@ -189,7 +193,7 @@ class CaptionerConfig(ModelConfig):
     # L2 penalty weight on the per-task probes' weights.
     tag_task_probe_l2: float = 1e-3
     # Gaussian bins of the heads' grasp-width probe (0 = none; not in the thesis).
-    tag_grasp_bins: int = 256
+    tag_grasp_bins: int = 0
     # Heads' log-probabilities added to the word logits through a per-step gate (not in the thesis).
     tag_copy: bool = True
     # Initialise tag_copy's word maps from the values' own words (else at random; see the docstring).
