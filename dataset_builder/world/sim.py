@@ -342,8 +342,11 @@ class World:
 
     @property
     def unstable(self) -> bool:
-        """Whether MuJoCo met a NaN/huge acceleration since the last `reset` (it then resets the state by
-        itself and carries on, so an episode must not be judged by what follows)."""
+        """Whether MuJoCo met a NaN or huge acceleration since the last `reset`.
+
+        MuJoCo then resets the state by itself and carries on, so the episode must not be judged by what
+        follows.
+        """
         return self.d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
 
     def step(self, action: np.ndarray, n: int = 1) -> None:
