@@ -20,6 +20,13 @@ from dataset_builder import features as F
 LICENSE = "apache-2.0"
 
 
+def _physics_ms(timestep: dict | float | None) -> dict[str, float]:
+    """MuJoCo step in ms per task (recordings before per-task steps stored one value for every task)."""
+    if isinstance(timestep, dict):
+        return {task: round(1000 * t, 3) for task, t in sorted(timestep.items())}
+    return {"every task": round(1000 * timestep, 3)} if timestep else {}
+
+
 def card_fields(root: Path) -> dict:
     """The template's fields, read from the dataset at `root` (meta + the tags column)."""
     import pyarrow.parquet as pq
@@ -60,6 +67,7 @@ def card_fields(root: Path) -> dict:
         "fps": info["fps"],
         "control_hz": prov["scene"]["control_hz"],
         "record_every": prov["scene"]["record_every"],
+        "physics_ms": _physics_ms(prov["scene"].get("timestep")),
         "split": rc["split"],
         "split_offset": prov["seeding"]["split_offsets"][rc["split"]],
         "condition": condition,

@@ -209,6 +209,7 @@ def test_dataset_card_is_rendered_from_the_dataset(recorded):
     assert "| pick | 2 |" in text and "| exchange | 1 |" in text
     assert 'LeRobotDataset("local/robodesc"' in text and "mastersthesis" in text
     assert "robosuite 1.5.1" in text and "--episodes 3" in text
+    assert "**Physics:** MuJoCo steps of 2.0 ms (exchange), 3.125 ms (pick)" in text  # per task
 
 
 def test_cli_help_lists_the_flags():
