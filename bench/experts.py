@@ -2,12 +2,15 @@
 
     python bench/experts.py --tasks pick,exchange --episodes 200
     python bench/experts.py --condition motion_variation --episodes 20   # a generalization condition
+    python bench/experts.py --tasks pour --episodes 200 --substeps pour=20   # another physics step
 
 Prints one JSON line per task (episodes, successes, rate, per-object rates and counts, failure reasons,
 each failed episode's seed, object and reason, seconds per episode of physics) and, last,
 `min_success_rate=<x>` over tasks and objects. Seeds are the recorder's train slots 0..N-1 of each task
 (a failure is reported, never retried here). With `--condition`, the episodes are those the recorder
-makes under it (its perturbations, its (task, object) pairs).
+makes under it (its perturbations, its (task, object) pairs). `--substeps TASK=N,...` runs those tasks with N
+MuJoCo steps per 20 Hz control step instead of their own (`TaskBase.substeps`): how each task's step was
+chosen.
 """
 
 from __future__ import annotations
@@ -43,7 +46,15 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--condition", choices=CONDITIONS, default=None, help="recording condition")
+    p.add_argument("--substeps", default="", help="TASK=N,...: physics steps per control step to try")
     args = p.parse_args()
+    for item in filter(None, args.substeps.split(",")):
+        name, _, value = item.partition("=")
+        if not value.isdigit() or int(value) < 1 or name not in {t.value for t in Task}:
+            p.error(
+                f"--substeps takes TASK=N with a task of {[t.value for t in Task]} and N >= 1; got {item!r}"
+            )
+        TASKS[Task(name)].substeps = int(value)
     worlds = WorldPool()
     rates = []
     condition = args.condition or "standard"
@@ -68,6 +79,7 @@ def main() -> None:
         line = {
             "task": task,
             "condition": condition,
+            "substeps": TASKS[Task(task)].substeps,
             "episodes": n,
             "successes": ok,
             "success_rate": ok / n,

@@ -340,6 +340,7 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
 
     from dataset_builder import conditions as C
     from dataset_builder.tasks.base import JITTER, LOCATION_XY
+    from dataset_builder.world import sim
     from dataset_builder.world.variants import PROPORTIONS
 
     def version(pkg: str) -> str:
@@ -359,7 +360,7 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
         },
         "scene": {
             "control_hz": CONTROL_HZ,
-            "timestep": {t.value: 1.0 / (CONTROL_HZ * TASKS[t].substeps) for t in cfg.task_list()},
+            "timestep": {t.value: sim.timestep_of(TASKS[t].substeps) for t in cfg.task_list()},
             "record_every": CONTROL_HZ // cfg.fps,
             "locations_xy": {k.value: v for k, v in LOCATION_XY.items()},
             "location_jitter": JITTER,

@@ -71,7 +71,7 @@ from robodesc.metrics import compute_tag_metrics
 from robodesc.models import ModelConfig, RobodescModel, make_model
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.normalize import fit_joint_normalizers, fit_task_normalizers
-from robodesc.models.tag_head import tag_classes_of, tag_tasks_of
+from robodesc.models.tag_head import encode_tag_targets, tag_classes_of, tag_tasks_of
 
 logger = logging.getLogger(__name__)
 
@@ -338,8 +338,7 @@ def action_indices(config: ModelConfig, train_set: CaptionDataset) -> torch.Tens
     actions = (getattr(config, "tag_classes", None) or {}).get("action")
     if not actions:
         return None
-    position = {a: i for i, a in enumerate(actions)}
-    return torch.tensor([position[json.loads(t)["action"]] for t in train_set.index.tags])
+    return encode_tag_targets(train_set.index.tags, {"action": actions}, torch.device("cpu"))[:, 0]
 
 
 def log_start(

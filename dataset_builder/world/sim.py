@@ -27,6 +27,13 @@ from dataset_builder.world.scene import FRONT_CAMERA, TABLE_TOP_Z, BimanualTable
 CONTROL_HZ = 20
 TIMESTEP = 0.002  # the default physics step; a task may take fewer, longer ones (`World.set_substeps`)
 N_SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))
+
+
+def timestep_of(substeps: int) -> float:
+    """The physics timestep (s) of `substeps` MuJoCo steps per 20 Hz control step."""
+    return 1.0 / (CONTROL_HZ * substeps)
+
+
 GRIPPER_CLOSED_CTRL = 0.8  # Robotiq85 finger_joint range 0..0.8 (0 = open)
 RENDER_MSAA = 0  # offscreen multisamples (see `World.render`)
 # Joint servo gains (shoulder pan .. wrist 3); torque limits stay robosuite's (150 / 28 Nm).
@@ -338,7 +345,7 @@ class World:
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ValueError(f"`substeps` must be a positive integer. Got {substeps!r}.")
         self.substeps = substeps
-        self.m.opt.timestep = 1.0 / (CONTROL_HZ * substeps)
+        self.m.opt.timestep = timestep_of(substeps)
 
     @property
     def unstable(self) -> bool:

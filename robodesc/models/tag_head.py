@@ -145,14 +145,11 @@ class TagHead(nn.Module):
         self.keys = list(classes)
         if grasp_bins and not joint_dim:
             raise ValueError("A grasp-width probe needs the joint trace (`joint_dim`).")
-        if grasp_bins and "action" not in self.keys:
-            keys = self.keys
-            raise ValueError(f"A grasp-width probe needs an 'action' tag key; the tag keys are {keys}.")
         if task_probe and not (joint_dim and trace_steps):
             raise ValueError("A per-task trace probe needs the joint trace (`joint_dim` and `trace_steps`).")
-        if task_probe and "action" not in self.keys:
+        if (task_probe or grasp_bins) and "action" not in self.keys:
             keys = self.keys
-            raise ValueError(f"A per-task trace probe needs an 'action' tag key; the tag keys are {keys}.")
+            raise ValueError(f"Per-task probes mix by the 'action' tag key; the tag keys are {keys}.")
         self.reader = (
             nn.ModuleDict(
                 {

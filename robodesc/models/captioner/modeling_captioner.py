@@ -53,7 +53,6 @@ from robodesc.models.tag_head import TagHead, encode_tag_targets, predicted_tags
 
 logger = logging.getLogger(__name__)
 
-
 # Log-probabilities of the heads' answers are clamped here before ``tag_copy`` maps them to word logits.
 LOG_PROB_FLOOR = 10.0
 
@@ -616,7 +615,7 @@ class CaptionerModel(RobodescModel):
             has = [k for k in classes if tasks is None or action in tasks.get(k, ())]
             kept = set().union(*(ids[k][tags[k]] for k in has)) if tasks is not None else set()
             for key in keys:
-                if key not in has and tasks is not None:
+                if key not in has:
                     continue
                 others = set().union(*(w for v, w in ids.get(key, {}).items() if v != tags.get(key)))
                 banned[b, sorted(others - kept)] = True
