@@ -15,6 +15,8 @@ r"""Train the captioner on a robodesc LeRobotDataset.
 Data flow::
 
     DatasetConfig --EpisodeIndex--> episodes --CaptionDataset(model's DataNeeds)--> 5 samples per episode
+    before step 1: joint statistics and the trace probes (robodesc.models.trace_probe) fitted on the
+          training traces (a resumed run loads them from its checkpoint)
         (cached frozen-backbone regions beside the dataset) --EpochBatchSampler(seed, epoch)--> batches
     loop: lr(step) -> update_step (forward, backward, clip, AdamW step) -> log
           every eval_every: greedy decode of the validation episodes -> tag metric All
@@ -72,6 +74,7 @@ from robodesc.models import ModelConfig, RobodescModel, make_model
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.normalize import fit_joint_normalizers, fit_task_normalizers
 from robodesc.models.tag_head import encode_tag_targets, tag_classes_of, tag_tasks_of
+from robodesc.models.trace_probe import fit_trace_probes, format_probe_report
 
 logger = logging.getLogger(__name__)
 
@@ -388,6 +391,9 @@ def train(cfg: TrainConfig) -> TrainResult:
         tasks = action_indices(cfg.model, train_set)
         if tasks is not None and fit_task_normalizers(model, traces, tasks):
             logger.info("Per-task joint statistics fitted on the same episodes")
+        probes = fit_trace_probes(model, traces, train_set.index.tags)
+        if probes is not None:
+            logger.info("Trace probes fitted (5-fold cross-validated): %s", format_probe_report(probes))
         torch.manual_seed(cfg.seed + 1 + rank)  # dropout masks: reproducible, different per process
     model, optimizer = accelerator.prepare(model.to(accelerator.device), optimizer)
     raw_model = accelerator.unwrap_model(model)

@@ -267,16 +267,24 @@ class TagHead(nn.Module):
 
     def grasp_features(self, raw_trace: Tensor) -> Tensor:
         """(B, 2 * bins): each gripper's most-closed value over the trace on Gaussian bins (sum ~1 each)."""
-        closed = raw_trace[..., list(GRIPPER_CHANNELS)].amin(dim=1).clamp(*GRASP_RANGE)  # (B, 2)
-        width = self.grasp_centers[1] - self.grasp_centers[0]
-        bins = torch.exp(-0.5 * ((closed[..., None] - self.grasp_centers) / width) ** 2)  # (B, 2, bins)
-        return (bins / bins.sum(dim=-1, keepdim=True).clamp_min(1e-6)).flatten(1)
+        return grasp_bins(raw_trace, self.grasp_centers)
 
     def grasp_logits(self, raw_trace: Tensor, action_logits: Tensor) -> Tensor:
         """(B, S) the grasp keys' logits of the per-task grasp probes (0 elsewhere), mixed by P(action)."""
         weight = self.grasp_weight * self.grasp_columns  # the other keys' columns stay 0 (no gradient)
         per_task = torch.einsum("bf,afs->bas", self.grasp_features(raw_trace), weight)  # (B, A, S)
         return _mix_by_action(per_task, action_logits)
+
+
+def grasp_bins(raw_trace: Tensor, centers: Tensor) -> Tensor:
+    """(B, 2 * n): each gripper's most-closed value over the (B, T, D) trace on Gaussian bins at ``centers``.
+
+    Each gripper's n bins sum to ~1 (the bin width is the spacing of ``centers``).
+    """
+    closed = raw_trace[..., list(GRIPPER_CHANNELS)].amin(dim=1).clamp(*GRASP_RANGE)  # (B, 2)
+    width = centers[1] - centers[0]
+    bins = torch.exp(-0.5 * ((closed[..., None] - centers) / width) ** 2)  # (B, 2, n)
+    return (bins / bins.sum(dim=-1, keepdim=True).clamp_min(1e-6)).flatten(1)
 
 
 def _mix_by_action(per_task: Tensor, action_logits: Tensor) -> Tensor:

@@ -144,6 +144,16 @@ class CaptionerConfig(ModelConfig):
             value the heads chose for another key of the episode's action (Pour's two colours). Supported:
             "quantity" and the object and colour keys; any key but "quantity" needs ``tag_tasks`` (the
             bar then applies only where the heads' action has the key).
+        trace_probe: Our addition: fitted trace probes decide what the joint trace fixes
+            (``robodesc.models.trace_probe``): one softmax regression per (task, tag key) on the
+            standardised trace and the grasp widths, fitted on the training episodes before training starts
+            (no effect on training). Where its cross-validated accuracy reaches
+            ``trace_probe_min_accuracy``, the probe answers for that key of the heads' action and decoding
+            may not write the words of the key's other values, as with ``heads_decide``. On the v3 data it
+            answers for Pick's and Exchange's object (100% cross-validated) and Pour's quantity (98%); the
+            session-6 both checkpoint, decoded greedily on test with those answers, went from 89.0% to
+            96.5% All. Needs joints, tag heads and ``tag_tasks``; ``preset("thesis")`` turns it off.
+        trace_probe_min_accuracy: Cross-validated accuracy (0..1) a (task, key) probe needs to answer.
     """
 
     # "both" | "control" | "image"
@@ -208,6 +218,10 @@ class CaptionerConfig(ModelConfig):
     tag_classes: dict[str, list[str]] | None = None
     # Tag keys whose words decoding takes from the tag heads ("quantity", "object", ...); decoding only.
     heads_decide: tuple[str, ...] = ()
+    # Fitted trace probes decide the keys the trace fixes (object held, quantity poured); see the docstring.
+    trace_probe: bool = True
+    # Cross-validated accuracy a (task, key) trace probe needs before it answers.
+    trace_probe_min_accuracy: float = 0.9
 
     def __post_init__(self) -> None:
         try:
@@ -284,6 +298,9 @@ class CaptionerConfig(ModelConfig):
             raise ValueError(
                 f"`tag_grasp_bins` must be 0 (off) or an integer >= 2. Got {self.tag_grasp_bins!r}."
             )
+        m = self.trace_probe_min_accuracy
+        if isinstance(m, bool) or not isinstance(m, int | float) or not 0 < m <= 1:
+            raise ValueError(f"`trace_probe_min_accuracy` must be a number in (0, 1]. Got {m!r}.")
         if not isinstance(self.tag_task_probe_l2, (int, float)) or self.tag_task_probe_l2 < 0:
             raise ValueError(f"`tag_task_probe_l2` must be >= 0. Got {self.tag_task_probe_l2!r}.")
         if self.tag_tasks is not None:
@@ -330,6 +347,17 @@ class CaptionerConfig(ModelConfig):
     def uses_tag_head(self) -> bool:
         """Whether the model has tag heads (switched on and given the training set's tag classes)."""
         return self.tag_head and bool(self.tag_classes)
+
+    @property
+    def uses_trace_probe(self) -> bool:
+        """Whether the model has trace probes (on, with joints, tag heads, an action key and tag_tasks)."""
+        return (
+            self.trace_probe
+            and self.uses_joints
+            and self.uses_tag_head
+            and "action" in self.tag_classes
+            and self.tag_tasks is not None
+        )
 
     @property
     def needs_regions(self) -> bool:
@@ -396,5 +424,6 @@ PRESETS: dict[str, dict[str, object]] = {
         "tag_task_probe": False,
         "tag_grasp_bins": 0,
         "image_dropout": 0.0,
+        "trace_probe": False,
     },
 }

@@ -50,6 +50,7 @@ from robodesc.models.decoding import (
 )
 from robodesc.models.normalize import JointNormalizer
 from robodesc.models.tag_head import TagHead, encode_tag_targets, predicted_tags, tag_loss
+from robodesc.models.trace_probe import TraceProbe
 
 logger = logging.getLogger(__name__)
 
@@ -227,7 +228,11 @@ class EncoderMemory:
         tag_logits: Per tag key (B, n_k) logits of the tag heads (for their loss), or None.
         tag_words: (B, K, V) word logits of each key's answer (``tag_copy``), or None.
         probe_logits: Per tag key (B, n_k) logits of the heads' trace probe alone (``tag_probe_loss``).
-        banned: (B, V) True for the words decoding must not write (``heads_decide``), or None.
+        trace_logits: Per tag key (B, n_k) logits of the trace probe (``trace_probe``; zeros for keys it
+            never answers), or None without a trace probe.
+        probe_decides: (B, K) True where the trace probe answers for the key, or None without one.
+        banned: (B, V) True for the words decoding must not write (``heads_decide``, ``trace_probe``), or
+            None.
     """
 
     init_hidden: Tensor
@@ -240,6 +245,8 @@ class EncoderMemory:
     tag_logits: list[Tensor] | None = None
     tag_words: Tensor | None = None
     probe_logits: list[Tensor] | None = None
+    trace_logits: list[Tensor] | None = None
+    probe_decides: Tensor | None = None
     banned: Tensor | None = None
 
     def repeat_interleave(self, repeats: int) -> EncoderMemory:
@@ -251,6 +258,15 @@ class EncoderMemory:
             return None if value is None else value.repeat_interleave(repeats, dim=0)
 
         return EncoderMemory(**{name: rep(value) for name, value in vars(self).items()})
+
+    def answer_logits(self) -> list[Tensor] | None:
+        """Per tag key (B, n_k) logits of the answer: the trace probe's where it answers, else the heads'."""
+        if self.probe_decides is None or self.tag_logits is None:
+            return self.tag_logits
+        return [
+            torch.where(self.probe_decides[:, k, None], probe.to(heads.dtype), heads)
+            for k, (heads, probe) in enumerate(zip(self.tag_logits, self.trace_logits, strict=True))
+        ]
 
 
 class Captioner(nn.Module):
@@ -282,6 +298,11 @@ class Captioner(nn.Module):
             else None
         )
         self.tag_attention = AdditiveAttention(H) if config.uses_tag_head else None
+        self.trace_probe = (
+            TraceProbe(config.tag_classes, config.n_joint_steps, config.joint_dim)
+            if config.uses_trace_probe
+            else None
+        )
         self.tag_copy = (
             nn.ModuleDict(
                 {
@@ -357,7 +378,31 @@ class Captioner(nn.Module):
                 )  # (B, K, V)
                 if self.key_actions is not None:
                     memory["tag_words"] = memory["tag_words"] * self.key_weights(logits)[:, :, None]
+            if self.trace_probe is not None:
+                memory["trace_logits"], memory["probe_decides"] = self.probe_answers(logits, raw)
         return EncoderMemory(**memory)
+
+    def probe_answers(self, logits: list[Tensor], raw_trace: Tensor) -> tuple[list[Tensor], Tensor]:
+        """The trace probe's logits per tag key under the heads' action, and where it answers.
+
+        Args:
+            logits: The tag heads' logits per key [(B, n_k)] (their action picks the probe).
+            raw_trace: (B, T, D) joint trace before standardisation.
+
+        Returns:
+            Logits per tag key [(B, n_k)] (zeros for keys it never answers) and (B, K) True where the
+            probe answers (its cross-validated accuracy reaches ``config.trace_probe_min_accuracy``).
+        """
+        keys = list(self.config.tag_classes)
+        action = logits[keys.index("action")].argmax(dim=-1)  # (B,)
+        probe_logits, accuracy = self.trace_probe(raw_trace.float(), action)  # [(B, n_k)], (B, K_probe)
+        answers = accuracy >= self.config.trace_probe_min_accuracy  # (B, K_probe)
+        trace = [torch.zeros_like(lg) for lg in logits]
+        decides = torch.zeros(len(action), len(keys), dtype=torch.bool, device=action.device)
+        for j, key in enumerate(self.trace_probe.keys):
+            k = keys.index(key)
+            trace[k], decides[:, k] = probe_logits[j].to(logits[k].dtype), answers[:, j]
+        return trace, decides
 
     def key_weights(self, logits: list[Tensor]) -> Tensor:
         """(B, K) heads' probability that each key belongs to the episode's action (``tag_copy_by_task``)."""
@@ -471,6 +516,7 @@ class CaptionerModel(RobodescModel):
         "tag_task_probe": False,
         "tag_grasp_bins": 0,
         "image_dropout": 0.0,
+        "trace_probe": False,
     }
 
     def __init__(self, config: CaptionerConfig, vocab: Vocabulary | None = None) -> None:
@@ -553,11 +599,15 @@ class CaptionerModel(RobodescModel):
 
     @torch.no_grad()
     def predict_tags(self, batch: dict[str, Tensor]) -> list[dict[str, str]] | None:
-        """The tag heads' answer per example, every key included (None for a model without tag heads)."""
+        """The model's tags per example, every key included (None for a model without tag heads).
+
+        The tag heads' answers, the trace probe's where it answers (``config.trace_probe``).
+        """
         if not self.config.uses_tag_head:
             return None
         check_batch_keys(batch, self.config.input_keys, f"CaptionerModel({self.config.modality.value})")
-        return predicted_tags(self.model.encode(batch).tag_logits, self.config.tag_classes)
+        memory = self.model.encode(batch)
+        return predicted_tags(memory.answer_logits(), self.config.tag_classes)
 
     # ------------------------------------------------------------------------------------ decoding
     def step(
@@ -583,20 +633,23 @@ class CaptionerModel(RobodescModel):
         return logits.log_softmax(dim=-1), hidden, image_weights
 
     def banned_words(self, memory: EncoderMemory) -> Tensor | None:
-        """(B, V) words decoding must not write (None without ``config.heads_decide`` keys).
+        """(B, V) words decoding must not write (None without ``config.heads_decide`` keys or trace probe).
 
         For each key of ``config.heads_decide`` that the heads' action has (per ``config.tag_tasks``;
-        every example for "quantity" without them), the words of every value the tag heads did not
-        predict (Pour's "fully"/"completely"/"entirely" when they say partially), except words that also
-        name a value the heads predicted for another key of that action.
+        every example for "quantity" without them), and each key the trace probe answers for, the words of
+        every value the model did not predict (Pour's "fully"/"completely"/"entirely" when it says
+        partially), except words that also name a value it predicted for another key of that action.
 
         Raises:
             ValueError: Without a vocabulary, or for a key other than "quantity" without ``tag_tasks``.
         """
         keys = self.config.heads_decide
-        if not keys or memory.tag_logits is None:
+        decides = memory.probe_decides
+        if memory.tag_logits is None or not (keys or (decides is not None and bool(decides.any()))):
             return None
         if self.vocab is None:
+            if not keys:
+                return None  # the trace probe's answers cannot bar words without a vocabulary
             raise ValueError("`heads_decide` needs the model's vocabulary (none is attached).")
         tasks = self.config.tag_tasks
         if tasks is None and set(keys) - {"quantity"}:
@@ -610,11 +663,13 @@ class CaptionerModel(RobodescModel):
             for key, values in classes.items()
         }
         banned = torch.zeros(memory.init_hidden.shape[0], self.config.vocab_size, dtype=torch.bool)
-        for b, tags in enumerate(predicted_tags(memory.tag_logits, classes)):
+        names = list(classes)
+        for b, tags in enumerate(predicted_tags(memory.answer_logits(), classes)):
             action = tags.get("action")
             has = [k for k in classes if tasks is None or action in tasks.get(k, ())]
             kept = set().union(*(ids[k][tags[k]] for k in has)) if tasks is not None else set()
-            for key in keys:
+            probed = set() if decides is None else {names[k] for k in decides[b].nonzero().flatten().tolist()}
+            for key in (*keys, *sorted(probed - set(keys))):
                 if key not in has:
                     continue
                 others = set().union(*(w for v, w in ids.get(key, {}).items() if v != tags.get(key)))

@@ -1,0 +1,214 @@
+"""Fitted trace probes (ours, not in the thesis): what the joint trace alone says, decided before decoding.
+
+The tags a robot's own motion fixes (which object it held, how far it poured) are in the 14-D trace, and
+a softmax regression on the standardised trace reads them off far better than the captioner learns to
+(``bench/joint_probe.py``: Pick's and Exchange's object 100% on test from the grasp widths, Pour's
+quantity 97.5%), while the decoder, trained end to end, names them in 80-90% of its sentences. So beside
+the trained model sits one small regression per (task, tag key), fitted once on the training episodes
+before training starts (full batch, seconds; no gradient ever reaches the captioner from it):
+
+    features  x = [vec(J); max_t J; min_t J; bins(g)]        J the trace standardised per (step, joint)
+                                                              over all training episodes, g each gripper's
+                                                              most-closed value (its grasp width)
+    per task a and key k:  logits_k = W_k^a x + b_k^a         values never seen with a: never predicted
+
+Which feature set a (task, key) uses (the trace alone, or with the grasp widths) and how good it is are
+chosen by k-fold cross-validation on the training episodes; only a probe whose cross-validated accuracy
+reaches ``CaptionerConfig.trace_probe_min_accuracy`` answers. Where it answers (per example, for the action
+the tag heads name), decoding may not write the words of the key's other values (as with
+``heads_decide``): the probe decides the key, the decoder writes the sentence. Colours are never probed (the
+trace does not see them), nor keys with a single value per task.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from robodesc.models.normalize import JointNormalizer
+from robodesc.models.tag_head import GRASP_RANGE, GRIPPER_CHANNELS, IGNORE_TAG, encode_tag_targets, grasp_bins
+
+# Tag keys a trace probe may answer for: what was held and how much was poured, never a colour.
+PROBE_KEYS = ("quantity", "object", "object1", "object2")
+# Bins of the grasp-width features per gripper (bench/joint_probe.py --grasp-bins: 256 names Pick's and
+# Exchange's object in every test episode).
+PROBE_GRASP_BINS = 256
+# The logit of a value the task never had in training (never predicted).
+UNSEEN_LOGIT = -1e4
+
+
+class TraceProbe(nn.Module):
+    """One softmax regression per (action, tag key) on fixed trace features, fitted with ``fit``.
+
+    Args:
+        classes: ``{key: values}`` of the tag heads (``tag_classes_of``); must have an "action" key.
+        n_steps: Trace length T the model reads.
+        joint_dim: Values per step D.
+        keys: The keys it may answer for (those absent from ``classes`` are ignored).
+        grasp_bins: Bins of the grasp-width features per gripper.
+
+    Raises:
+        ValueError: If ``classes`` has no "action" key.
+    """
+
+    def __init__(
+        self,
+        classes: Mapping[str, Sequence[str]],
+        n_steps: int,
+        joint_dim: int,
+        keys: Sequence[str] = PROBE_KEYS,
+        grasp_bins: int = PROBE_GRASP_BINS,
+    ) -> None:
+        super().__init__()
+        if "action" not in classes:
+            raise ValueError(f"A trace probe is per action; the tag keys are {list(classes)}.")
+        self.actions = list(classes["action"])
+        self.keys = [k for k in classes if k in keys]
+        self.classes = {k: list(classes[k]) for k in self.keys}
+        self.sizes = [len(classes[k]) for k in self.keys]
+        self.n_trace = (n_steps + 2) * joint_dim
+        n_features = self.n_trace + len(GRIPPER_CHANNELS) * grasp_bins
+        self.norm = JointNormalizer(n_steps, joint_dim)
+        self.register_buffer("grasp_centers", torch.linspace(*GRASP_RANGE, grasp_bins), persistent=False)
+        A, S = len(self.actions), sum(self.sizes)
+        self.register_buffer("weight", torch.zeros(A, n_features, S))  # (A, F, S)
+        self.register_buffer("bias", torch.zeros(A, S))  # (A, S)
+        # cross-validated accuracy of each (action, key) probe; 0 = not fitted (never answers)
+        self.register_buffer("accuracy", torch.zeros(A, len(self.keys)))  # (A, K)
+
+    def features(self, raw_trace: Tensor) -> Tensor:
+        """(B, T, D) raw joint trace -> (B, F) features: standardised trace, its max and min, grasp bins."""
+        z = self.norm(raw_trace)
+        grasp = grasp_bins(raw_trace, self.grasp_centers)
+        return torch.cat([z.flatten(1), z.amax(dim=1), z.amin(dim=1), grasp], dim=1)
+
+    def forward(self, raw_trace: Tensor, action: Tensor) -> tuple[list[Tensor], Tensor]:
+        """Each key's logits under the given actions.
+
+        Args:
+            raw_trace: (B, T, D) joint trace before standardisation.
+            action: (B,) index of each example's action in ``classes["action"]``.
+
+        Returns:
+            Logits per key [(B, n_k)] and the (B, K) cross-validated accuracy of the probe that produced
+            them (0 where none was fitted).
+        """
+        x = self.features(raw_trace)  # (B, F)
+        logits = torch.einsum("bf,bfs->bs", x, self.weight[action]) + self.bias[action]  # (B, S)
+        return list(logits.split(self.sizes, dim=-1)), self.accuracy[action]
+
+    @torch.no_grad()
+    def fit(
+        self,
+        traces: Tensor,
+        tags: Sequence[str | Mapping[str, str]],
+        folds: int = 5,
+        l2: float = 1e-3,
+        iters: int = 300,
+        lr: float = 1e-2,
+        seed: int = 0,
+    ) -> dict[str, dict[str, float]]:
+        """Fit the standardisation and every (action, key) probe on training episodes.
+
+        For each action and key with at least two values among that action's episodes, the feature set
+        (trace alone, or trace and grasp widths) with the better ``folds``-fold cross-validated accuracy
+        is fitted on all of them (full-batch Adam from zero, L2 ``l2``); the accuracy is stored.
+
+        Args:
+            traces: (N, T, D) raw joint traces as the model reads them.
+            tags: The N episodes' stored tags (JSON strings or dicts).
+            folds: Cross-validation folds (fewer with fewer episodes; a pair with under 4 is skipped).
+            l2: L2 penalty on the weights.
+            iters: Adam steps per fit.
+            lr: Adam learning rate.
+            seed: Seed of the fold assignment.
+
+        Returns:
+            ``{action: {key: cross-validated accuracy}}`` of the fitted probes.
+
+        Raises:
+            ValueError: If ``traces`` and ``tags`` differ in length.
+        """
+        if len(traces) != len(tags):
+            n_traces, n_tags = len(traces), len(tags)
+            raise ValueError(f"Fitting trace probes needs one tag set per trace: {n_traces} vs {n_tags}.")
+        self.norm.fit(traces)
+        x = self.features(traces.to(self.weight.device, torch.float32))  # (N, F)
+        targets = encode_tag_targets(tags, {"action": self.actions, **self.classes}, x.device)  # (N, 1+K)
+        trace_only = torch.zeros(x.shape[1], dtype=torch.bool, device=x.device)
+        trace_only[: self.n_trace] = True
+        masks = (trace_only, torch.ones_like(trace_only))
+        offsets = [sum(self.sizes[:k]) for k in range(len(self.keys))]
+        self.weight.zero_(), self.bias.zero_(), self.accuracy.zero_()
+        report: dict[str, dict[str, float]] = {}
+        gen = torch.Generator().manual_seed(seed)
+        for a, action in enumerate(self.actions):
+            for k, key in enumerate(self.keys):
+                rows = ((targets[:, 0] == a) & (targets[:, 1 + k] != IGNORE_TAG)).nonzero().squeeze(1)
+                y_all = targets[rows, 1 + k]
+                seen = sorted(set(y_all.tolist()))
+                if len(seen) < 2 or len(rows) < 4:
+                    continue
+                y = torch.tensor([seen.index(v) for v in y_all.tolist()], device=x.device)
+                fold = torch.randperm(len(rows), generator=gen).to(x.device) % min(folds, len(rows))
+                scores = [_cv_accuracy(x[rows] * m, y, len(seen), fold, l2, iters, lr) for m in masks]
+                best = max(range(len(masks)), key=lambda i: (scores[i], -i))  # ties: the trace alone
+                w, b = _softmax_regression(x[rows] * masks[best], y, len(seen), l2, iters, lr)
+                cols = torch.tensor([offsets[k] + v for v in seen], device=x.device)
+                self.weight[a, :, offsets[k] : offsets[k] + self.sizes[k]] = 0.0
+                self.weight[a][:, cols] = w * masks[best][:, None]
+                self.bias[a, offsets[k] : offsets[k] + self.sizes[k]] = UNSEEN_LOGIT
+                self.bias[a, cols] = b
+                self.accuracy[a, k] = scores[best]
+                report.setdefault(action, {})[key] = scores[best]
+        return report
+
+
+def _softmax_regression(
+    x: Tensor, y: Tensor, n_classes: int, l2: float, iters: int, lr: float
+) -> tuple[Tensor, Tensor]:
+    """(F, C) weights and (C,) bias of a softmax regression fitted by full-batch Adam from zero."""
+    with torch.enable_grad():
+        w = torch.zeros(x.shape[1], n_classes, device=x.device, requires_grad=True)
+        b = torch.zeros(n_classes, device=x.device, requires_grad=True)
+        opt = torch.optim.Adam([w, b], lr=lr)
+        for _ in range(iters):
+            loss = F.cross_entropy(x @ w + b, y) + l2 * w.square().sum()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    return w.detach(), b.detach()
+
+
+def _cv_accuracy(
+    x: Tensor, y: Tensor, n_classes: int, fold: Tensor, l2: float, iters: int, lr: float
+) -> float:
+    """Accuracy of held-out predictions over the folds (each episode predicted once, by the others' fit)."""
+    right = 0
+    for f in fold.unique().tolist():
+        held = fold == f
+        if held.all():
+            continue
+        w, b = _softmax_regression(x[~held], y[~held], n_classes, l2, iters, lr)
+        right += int(((x[held] @ w + b).argmax(dim=1) == y[held]).sum())
+    return right / len(y)
+
+
+def fit_trace_probes(
+    model: nn.Module, traces: Tensor, tags: Sequence[str | Mapping[str, str]]
+) -> dict[str, dict[str, float]] | None:
+    """Fit every ``TraceProbe`` inside ``model``; the last one's report, or None if it has none."""
+    report = None
+    for m in model.modules():
+        if isinstance(m, TraceProbe):
+            report = m.fit(traces, tags)
+    return report
+
+
+def format_probe_report(report: Mapping[str, Mapping[str, float]]) -> str:
+    """``pick/object 100.0%, pour/quantity 98.0%, ...`` (or "none" when no pair had two values)."""
+    parts = [f"{a}/{k} {100 * acc:.1f}%" for a, keys in report.items() for k, acc in keys.items()]
+    return ", ".join(parts) or "none (no task had two values of a probed key)"
