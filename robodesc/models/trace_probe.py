@@ -12,8 +12,8 @@ before training starts (full batch, seconds; no gradient ever reaches the captio
                                                               most-closed value (its grasp width)
     per task a and key k:  logits_k = W_k^a x + b_k^a         values never seen with a: never predicted
 
-Which feature set a (task, key) uses (the trace alone, or with the grasp widths) and how good it is are
-chosen by k-fold cross-validation on the training episodes; only a probe whose cross-validated accuracy
+Which feature set a (task, key) uses (the grasp widths alone, the trace alone, or both) and how good it is
+are chosen by k-fold cross-validation on the training episodes; only a probe whose cross-validated accuracy
 reaches ``CaptionerConfig.trace_probe_min_accuracy`` answers. Where it answers (per example, for the action
 the tag heads name), decoding may not write the words of the key's other values (as with
 ``heads_decide``): the probe decides the key, the decoder writes the sentence. Colours are never probed (the
@@ -107,23 +107,23 @@ class TraceProbe(nn.Module):
         tags: Sequence[str | Mapping[str, str]],
         folds: int = 5,
         l2: float = 1e-3,
-        iters: int = 300,
-        lr: float = 1e-2,
+        iters: int = 100,
+        lr: float = 1.0,
         seed: int = 0,
     ) -> dict[str, dict[str, float]]:
         """Fit the standardisation and every (action, key) probe on training episodes.
 
         For each action and key with at least two values among that action's episodes, the feature set
-        (trace alone, or trace and grasp widths) with the better ``folds``-fold cross-validated accuracy
-        is fitted on all of them (full-batch Adam from zero, L2 ``l2``); the accuracy is stored.
+        (grasp widths alone, trace alone, or both) with the best ``folds``-fold cross-validated accuracy
+        is fitted on all of them (L-BFGS from zero, L2 ``l2``); the accuracy is stored.
 
         Args:
             traces: (N, T, D) raw joint traces as the model reads them.
             tags: The N episodes' stored tags (JSON strings or dicts).
             folds: Cross-validation folds (fewer with fewer episodes; a pair with under 4 is skipped).
             l2: L2 penalty on the weights.
-            iters: Adam steps per fit.
-            lr: Adam learning rate.
+            iters: L-BFGS iterations per fit.
+            lr: L-BFGS step size.
             seed: Seed of the fold assignment.
 
         Returns:
@@ -140,7 +140,7 @@ class TraceProbe(nn.Module):
         targets = encode_tag_targets(tags, {"action": self.actions, **self.classes}, x.device)  # (N, 1+K)
         trace_only = torch.zeros(x.shape[1], dtype=torch.bool, device=x.device)
         trace_only[: self.n_trace] = True
-        masks = (trace_only, torch.ones_like(trace_only))
+        masks = (~trace_only, trace_only, torch.ones_like(trace_only))  # the smallest set first
         offsets = [sum(self.sizes[:k]) for k in range(len(self.keys))]
         self.weight.zero_(), self.bias.zero_(), self.accuracy.zero_()
         report: dict[str, dict[str, float]] = {}
@@ -155,7 +155,7 @@ class TraceProbe(nn.Module):
                 y = torch.tensor([seen.index(v) for v in y_all.tolist()], device=x.device)
                 fold = torch.randperm(len(rows), generator=gen).to(x.device) % min(folds, len(rows))
                 scores = [_cv_accuracy(x[rows] * m, y, len(seen), fold, l2, iters, lr) for m in masks]
-                best = max(range(len(masks)), key=lambda i: (scores[i], -i))  # ties: the trace alone
+                best = max(range(len(masks)), key=lambda i: (scores[i], -i))  # ties: the smaller set
                 w, b = _softmax_regression(x[rows] * masks[best], y, len(seen), l2, iters, lr)
                 cols = torch.tensor([offsets[k] + v for v in seen], device=x.device)
                 self.weight[a, :, offsets[k] : offsets[k] + self.sizes[k]] = 0.0
@@ -170,16 +170,24 @@ class TraceProbe(nn.Module):
 def _softmax_regression(
     x: Tensor, y: Tensor, n_classes: int, l2: float, iters: int, lr: float
 ) -> tuple[Tensor, Tensor]:
-    """(F, C) weights and (C,) bias of a softmax regression fitted by full-batch Adam from zero."""
+    """(F, C) weights and (C,) bias of an L2-regularised softmax regression (L-BFGS from zero).
+
+    The objective is convex: L-BFGS goes to its one minimum (Adam, moving every weight by about ``lr``
+    per step whatever its gradient's size, let a hundred uninformative trace values outvote the four
+    that tell Pour's quantity on small training sets).
+    """
     with torch.enable_grad():
         w = torch.zeros(x.shape[1], n_classes, device=x.device, requires_grad=True)
         b = torch.zeros(n_classes, device=x.device, requires_grad=True)
-        opt = torch.optim.Adam([w, b], lr=lr)
-        for _ in range(iters):
-            loss = F.cross_entropy(x @ w + b, y) + l2 * w.square().sum()
+        opt = torch.optim.LBFGS([w, b], lr=lr, max_iter=iters, line_search_fn="strong_wolfe")
+
+        def closure() -> Tensor:
             opt.zero_grad()
+            loss = F.cross_entropy(x @ w + b, y) + l2 * w.square().sum()
             loss.backward()
-            opt.step()
+            return loss
+
+        opt.step(closure)
     return w.detach(), b.detach()
 
 
