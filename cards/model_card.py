@@ -36,7 +36,10 @@ ARCHITECTURES = {
         "answers a per-word gate adds to the word logits (`tag_copy`), whose trace probe has a loss of "
         "its own (`tag_probe_loss`) and which, optionally, read how far each gripper closed, on bins, to "
         "name what it held (`tag_grasp_bins`); all image regions of a training example zeroed at random "
-        "(`image_dropout`)."
+        "(`image_dropout`); fitted trace probes (`trace_probe`): one softmax regression per task and tag key "
+        "on the standardised trace and the grasp widths, fitted on the training episodes before training, "
+        "which decide at decoding the keys they read at >= `trace_probe_min_accuracy` cross-validated "
+        "accuracy (the words of the key's other values are barred)."
     ),
     "m2t": (
         "Meshed-Memory Transformer baseline (Cornia et al., CVPR 2020), re-implemented on "
@@ -97,11 +100,24 @@ def card_fields(checkpoint: Path, results: dict, repo_id: str | None = None) -> 
         "n_episodes": results.get("n_episodes"),
         "strategy": results.get("strategy"),
         "beam_size": results.get("beam_size"),
+        "decided_by": decided_by(results),
         "tag_metrics": {TAG_METRIC_NAMES[k]: results.get(k) for k in TAG_METRIC_NAMES},
         "caption_metrics": {v: results[k] for k, v in CAPTION_METRIC_NAMES.items() if k in results},
         "figures": figures,
         "license": LICENSE,
     }
+
+
+def decided_by(results: dict) -> str:
+    """Which tag keys something other than the decoder decided in this evaluation, in words ("" if none)."""
+    parts = []
+    probe = results.get("trace_probe") or {}
+    pairs = [f"{a}'s {key} ({100 * acc:.1f}%)" for a, keys in probe.items() for key, acc in keys.items()]
+    if pairs:
+        parts.append("the fitted trace probes decided " + ", ".join(pairs) + " (cross-validated accuracy)")
+    if results.get("heads_decide"):
+        parts.append("the tag heads decided " + ", ".join(results["heads_decide"]))
+    return "; ".join(parts)
 
 
 def eval_results(results: dict, dataset_name: str) -> list:

@@ -90,6 +90,9 @@ class EvalConfig:
         progress: Show progress bars.
         heads_decide: Tag keys whose words the decoding takes from the model's tag heads (captioner with
             tag heads only; e.g. ``[quantity]``); empty: the decoder alone decides every word.
+        trace_probe: Let the checkpoint's fitted trace probes decide the keys they answer for
+            (``CaptionerConfig.trace_probe``); false decodes without them (an ablation: what the
+            decoder and heads say alone).
     """
 
     # Checkpoint folder, training output_dir, or Hub model id
@@ -124,6 +127,8 @@ class EvalConfig:
     progress: bool = True
     # Tag keys whose words decoding takes from the tag heads, e.g. [quantity] (captioner with tag heads)
     heads_decide: list[str] = field(default_factory=list)
+    # Let the checkpoint's fitted trace probes decide the keys they answer for (false: ablation)
+    trace_probe: bool = True
 
     def __post_init__(self) -> None:
         if self.strategy not in ("beam", "greedy"):
@@ -391,6 +396,9 @@ def evaluate(cfg: EvalConfig) -> dict:
                 f"--heads_decide needs a captioner with tag heads; {cfg.checkpoint} has none."
             )
         model.config.heads_decide = tuple(cfg.heads_decide)  # decoding only: the weights are unchanged
+    probe = getattr(getattr(model, "model", None), "trace_probe", None)
+    if not cfg.trace_probe and probe is not None:
+        model.model.trace_probe = probe = None  # decoding only: the weights are unchanged
     dataset = eval_dataset(model, train_config, cfg.dataset, cfg.max_episodes, cfg.progress)
     predictions = predict(model, dataset, cfg.strategy, cfg.batch_size, cfg.beam_size, cfg.progress)
     tags = [dataset.index.tags[i] for i, _ in dataset.samples]
@@ -417,6 +425,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         "dataset": cfg.dataset.name,
         "strategy": cfg.strategy,
         "heads_decide": list(cfg.heads_decide),
+        # {action: {key: cross-validated accuracy}} of the trace probes that decided keys (None: none)
+        "trace_probe": None if probe is None else probe.answering(model.config.trace_probe_min_accuracy),
         "beam_size": beam,
         "model": model_label(model),
     }

@@ -100,6 +100,13 @@ class TraceProbe(nn.Module):
         logits = torch.einsum("bf,bfs->bs", x, self.weight[action]) + self.bias[action]  # (B, S)
         return list(logits.split(self.sizes, dim=-1)), self.accuracy[action]
 
+    def answering(self, min_accuracy: float) -> dict[str, dict[str, float]]:
+        """``{action: {key: cross-validated accuracy}}`` of the probes that answer at ``min_accuracy``."""
+        report: dict[str, dict[str, float]] = {}
+        for a, k in (self.accuracy >= min_accuracy).nonzero().tolist():
+            report.setdefault(self.actions[a], {})[self.keys[k]] = round(float(self.accuracy[a, k]), 4)
+        return report
+
     @torch.no_grad()
     def fit(
         self,

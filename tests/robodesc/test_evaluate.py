@@ -152,7 +152,23 @@ def test_cli_flags_and_bad_dataset(trained_checkpoint, recorded, tmp_path, caplo
             "--progress=false",
         ]
     )
-    assert rc == 0 and json.loads((out / "results.json").read_text())["strategy"] == "greedy"
+    plain = json.loads((out / "results.json").read_text())
+    assert rc == 0 and plain["strategy"] == "greedy"
+    # the tiny training set (2 episodes per task) gives the trace probes nothing to fit: they answer nowhere
+    assert plain["trace_probe"] == {}
+    rc = main(  # the ablation without the trace probes
+        [
+            f"--checkpoint={trained_checkpoint}",
+            f"--dataset.root={recorded.test}",
+            f"--output_dir={out / 'no_probe'}",
+            "--caption_metrics=false",
+            "--figures=false",
+            "--strategy=greedy",
+            "--trace_probe=false",
+            "--progress=false",
+        ]
+    )
+    assert rc == 0 and json.loads((out / "no_probe" / "results.json").read_text())["trace_probe"] is None
     rc = main(  # the tag heads decide the quantity words
         [
             f"--checkpoint={trained_checkpoint}",

@@ -81,6 +81,8 @@ def test_probe_fits_what_the_trace_says_and_refuses_what_it_does_not():
     assert report["pour"]["object2"] < 0.8  # the bowl is not in the trace: cross-validation says so
     assert "twist" not in report  # one value only (the jar lid): nothing to decide
     assert "pick" in format_probe_report(report) and "none" in format_probe_report({})
+    answering = probe.answering(0.9)
+    assert answering["pick"]["object"] >= 0.95 and "object2" not in answering.get("pour", {})
     # on fresh episodes, under each episode's own action
     x, tags = episodes(80, 1)
     targets = encode_tag_targets(tags, CLASSES, torch.device("cpu"))
