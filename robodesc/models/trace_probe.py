@@ -17,7 +17,11 @@ are chosen by k-fold cross-validation on the training episodes; only a probe who
 reaches ``CaptionerConfig.trace_probe_min_accuracy`` answers. Where it answers (per example, for the action
 the tag heads name), decoding may not write the words of the key's other values (as with
 ``heads_decide``): the probe decides the key, the decoder writes the sentence. Colours are never probed (the
-trace does not see them), nor keys with a single value per task.
+trace does not see them), nor keys with a single value per task. What was held (``HELD_KEYS``) is named
+only for a grasp like the action's training grasps (each gripper's most-closed value within
+``SUPPORT_TOLERANCE`` of one seen in training): a variant object closes the gripper elsewhere, and there
+the heads and the images decide. ``python -m robodesc.refit_probe`` refits the probes of a trained
+checkpoint (e.g. one trained before they existed).
 """
 
 from __future__ import annotations
@@ -33,11 +37,19 @@ from robodesc.models.tag_head import GRASP_RANGE, GRIPPER_CHANNELS, IGNORE_TAG, 
 
 # Tag keys a trace probe may answer for: what was held and how much was poured, never a colour.
 PROBE_KEYS = ("quantity", "object", "object1", "object2")
+# Keys naming what a gripper held: their probes answer only for grasps like the training ones (below).
+HELD_KEYS = ("object", "object1")
 # Bins of the grasp-width features per gripper (bench/joint_probe.py --grasp-bins: 256 names Pick's and
 # Exchange's object in every test episode).
 PROBE_GRASP_BINS = 256
 # The logit of a value the task never had in training (never predicted).
 UNSEEN_LOGIT = -1e4
+# The grasps seen per action: each gripper's most-closed value on this many bins over its range, marked
+# within SUPPORT_TOLERANCE of a training episode of the action. One object's grasp closes within +-0.002
+# over the 400 training picks; the object-variation set's variant objects close 0.003-0.028 away from
+# every training grasp, and the probes named the training object of the nearest width for them.
+SUPPORT_BINS = 1024
+SUPPORT_TOLERANCE = 0.0025
 
 
 class TraceProbe(nn.Module):
@@ -78,6 +90,25 @@ class TraceProbe(nn.Module):
         self.register_buffer("bias", torch.zeros(A, S))  # (A, S)
         # cross-validated accuracy of each (action, key) probe; 0 = not fitted (never answers)
         self.register_buffer("accuracy", torch.zeros(A, len(self.keys)))  # (A, K)
+        # the keys naming what was held, and the grasp widths seen per action and gripper
+        held = torch.tensor([k in HELD_KEYS for k in self.keys], dtype=torch.bool)
+        self.register_buffer("held", held, persistent=False)  # (K,)
+        support = torch.ones(A, len(GRIPPER_CHANNELS), SUPPORT_BINS, dtype=torch.bool)
+        self.register_buffer("grasp_support", support)  # (A, 2, bins)
+        self.register_buffer("support_centers", torch.linspace(*GRASP_RANGE, SUPPORT_BINS), persistent=False)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        # Probes saved before the grasp guard existed: every grasp supported (they answer as they did).
+        state_dict.setdefault(prefix + "grasp_support", torch.ones_like(self.grasp_support))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def supported(self, raw_trace: Tensor, action: Tensor) -> Tensor:
+        """(B,) whether both grippers' most-closed values lie near training grasps of the action."""
+        closed = raw_trace[..., list(GRIPPER_CHANNELS)].amin(dim=1).clamp(*GRASP_RANGE)  # (B, 2)
+        step = self.support_centers[1] - self.support_centers[0]
+        bins = ((closed - self.support_centers[0]) / step).round().long().clamp(0, SUPPORT_BINS - 1)  # (B, 2)
+        support = self.grasp_support[action]  # (B, 2, bins)
+        return support.gather(2, bins[..., None]).squeeze(2).all(dim=1)  # (B,)
 
     def features(self, raw_trace: Tensor) -> Tensor:
         """(B, T, D) raw joint trace -> (B, F) features: standardised trace, its max and min, grasp bins."""
@@ -98,7 +129,9 @@ class TraceProbe(nn.Module):
         """
         x = self.features(raw_trace)  # (B, F)
         logits = torch.einsum("bf,bfs->bs", x, self.weight[action]) + self.bias[action]  # (B, S)
-        return list(logits.split(self.sizes, dim=-1)), self.accuracy[action]
+        # what was held is not named from a grasp unlike every training grasp of the action
+        seen = ~self.held | self.supported(raw_trace, action)[:, None]  # (B, K)
+        return list(logits.split(self.sizes, dim=-1)), self.accuracy[action] * seen
 
     def answering(self, min_accuracy: float) -> dict[str, dict[str, float]]:
         """``{action: {key: cross-validated accuracy}}`` of the probes that answer at ``min_accuracy``."""
@@ -150,9 +183,13 @@ class TraceProbe(nn.Module):
         masks = (~trace_only, trace_only, torch.ones_like(trace_only))  # the smallest set first
         offsets = [sum(self.sizes[:k]) for k in range(len(self.keys))]
         self.weight.zero_(), self.bias.zero_(), self.accuracy.zero_()
+        closed = traces[..., list(GRIPPER_CHANNELS)].to(x).amin(dim=1).clamp(*GRASP_RANGE)  # (N, 2)
         report: dict[str, dict[str, float]] = {}
         gen = torch.Generator().manual_seed(seed)
         for a, action in enumerate(self.actions):
+            widths = closed[targets[:, 0] == a]  # (N_a, 2)
+            near = (widths[:, :, None] - self.support_centers).abs() <= SUPPORT_TOLERANCE  # (N_a, 2, bins)
+            self.grasp_support[a] = near.any(dim=0)
             for k, key in enumerate(self.keys):
                 rows = ((targets[:, 0] == a) & (targets[:, 1 + k] != IGNORE_TAG)).nonzero().squeeze(1)
                 y_all = targets[rows, 1 + k]

@@ -105,10 +105,21 @@ def test_a_value_never_seen_with_an_action_is_never_predicted_for_it():
     pick = torch.full((4,), CLASSES["action"].index("pick"))
     x = torch.ones(4, T, D)
     x[:, :, GRIPPER_CHANNELS[0]] = WIDTH["glass"]  # a glass grasp width, but glass was never picked
-    logits, _ = probe(x, pick)
+    logits, accuracy = probe(x, pick)
     obj = logits[probe.keys.index("object")]
     assert bool((obj[:, objects.index("glass")] <= UNSEEN_LOGIT / 2).all())
     assert set(obj.argmax(1).tolist()) <= {objects.index("mug"), objects.index("can")}
+    # ... and a grasp unlike every training pick is not named at all (a variant object, say)
+    assert float(accuracy[:, probe.keys.index("object")].max()) == 0.0
+    x[:, :, GRIPPER_CHANNELS[0]] = WIDTH["mug"] + 0.001  # like the training mugs: answered
+    assert float(probe(x, pick)[1][:, probe.keys.index("object")].min()) >= 0.95
+    x[:, :, GRIPPER_CHANNELS[0]] = WIDTH["mug"] + 0.006  # 6 mm of gripper travel off every training grasp
+    assert float(probe(x, pick)[1][:, probe.keys.index("object")].max()) == 0.0
+    # probes saved before the guard load as supporting every grasp
+    old = {k: v for k, v in probe.state_dict().items() if k != "grasp_support"}
+    again = TraceProbe(CLASSES, T, D, grasp_bins=64)
+    again.load_state_dict(old)
+    assert bool(again.grasp_support.all()) and torch.equal(again.weight, probe.weight)
 
 
 def test_fit_rejects_mismatched_inputs_and_needs_an_action_key():
@@ -148,7 +159,10 @@ def test_the_probe_decides_decoding_over_the_heads_where_it_answers():
         for key, values in CLASSES.items()
     ]
     memory.trace_logits, memory.probe_decides = model.model.probe_answers(memory.tag_logits, x)
-    assert bool(memory.probe_decides[:, keys.index("object")].all())  # Pick's object: the probe answers
+    decides = memory.probe_decides[:, keys.index("object")].tolist()
+    # Pick's object: the probe answers for the picks, not for a pour or twist grasp read as a pick's
+    assert all(decides[b] for b, t in enumerate(tags) if t["action"] == "pick")
+    assert not any(decides[b] for b, t in enumerate(tags) if t["action"] in ("pour", "twist"))
     assert not memory.probe_decides[:, keys.index("color")].any()
     banned = model.banned_words(memory)
     vocab = model.vocab
