@@ -61,7 +61,9 @@ def main() -> None:
             dataset = eval_dataset(model, train_config, DatasetConfig(root=args.test), None, False)
         predictions = predict(model, dataset, args.strategy, 32, None, False)
         score = compute_tag_metrics(predictions, [dataset.index.tags[i] for i, _ in dataset.samples])["all"]
-        elapsed = (folder / WEIGHTS_FILE).stat().st_mtime - t_start
+        # saved with the weights, and never rewritten after (robodesc.refit_probe rewrites the weights)
+        saved = folder / "training_state" / "training_step.json"
+        elapsed = (saved if saved.is_file() else folder / WEIGHTS_FILE).stat().st_mtime - t_start
         print(f"step {step:6d}  train time {elapsed:7.0f} s  all {score:6.2f}%", flush=True)
         if reached is None and score >= args.target:
             reached = elapsed
