@@ -150,9 +150,10 @@ class CaptionerConfig(ModelConfig):
             (no effect on training). Where its cross-validated accuracy reaches
             ``trace_probe_min_accuracy``, the probe answers for that key of the heads' action and decoding
             may not write the words of the key's other values, as with ``heads_decide``. On the v3 data it
-            answers for Pick's and Exchange's object (100% cross-validated) and Pour's quantity (98%); the
-            session-6 both checkpoint, decoded greedily on test with those answers, went from 89.0% to
-            96.5% All. Needs joints, tag heads and ``tag_tasks``; ``preset("thesis")`` turns it off.
+            answers for Pick's and Exchange's object (100% / 98.5% cross-validated), Pour's container
+            (94.0%) and quantity (99.5%): the both row (1,800 steps, beam 5, test) went from 89.0% to 99.0%
+            All on the same trained weights (seed 1: 82.0% to 97.0%). Needs joints, tag heads and
+            ``tag_tasks``; ``preset("thesis")`` turns it off.
         trace_probe_min_accuracy: Cross-validated accuracy (0..1) a (task, key) probe needs to answer.
     """
 
