@@ -5,7 +5,8 @@
 
 Synthetic batches with the shapes the loader produces (cached regions 50 x 1280, joints T x 14, 27 tokens
 of ~14 words), so the numbers measure the model, not the data pipeline. Prints training samples/s (one
-AdamW step per batch, batch 32, dropout on) and beam-5 / greedy captions/s.
+AdamW step per batch, batch 32, dropout on) and beam-5 / greedy captions/s. The time from start to a
+tag-metric target of a real training run is measured by ``bench/time_to_target.py RUN_DIR --test ROOT``.
 """
 
 from __future__ import annotations
