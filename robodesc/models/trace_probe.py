@@ -125,7 +125,8 @@ class TraceProbe(nn.Module):
 
         Returns:
             Logits per key [(B, n_k)] and the (B, K) cross-validated accuracy of the probe that produced
-            them (0 where none was fitted).
+            them (0 where none was fitted, and for what was held when the grasp is unlike the training
+            grasps of the action).
         """
         x = self.features(raw_trace)  # (B, F)
         logits = torch.einsum("bf,bfs->bs", x, self.weight[action]) + self.bias[action]  # (B, S)

@@ -378,7 +378,7 @@ class Captioner(nn.Module):
                 )  # (B, K, V)
                 if self.key_actions is not None:
                     memory["tag_words"] = memory["tag_words"] * self.key_weights(logits)[:, :, None]
-            if self.trace_probe is not None:
+            if self.trace_probe is not None and not self.training:  # decoding only: no loss reads them
                 memory["trace_logits"], memory["probe_decides"] = self.probe_answers(logits, raw)
         return EncoderMemory(**memory)
 
