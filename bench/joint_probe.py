@@ -53,7 +53,7 @@ def main() -> None:
 
     from robodesc.data.episodes import DatasetConfig, EpisodeIndex, resample_joints
     from robodesc.models.normalize import JointNormalizer
-    from robodesc.models.tag_head import TagHead
+    from robodesc.models.tag_head import GRASP_RANGE, grasp_bins
 
     torch.manual_seed(0)
     indexes = {
@@ -68,9 +68,8 @@ def main() -> None:
         return traces, [t[key] for _, t in rows]
 
     # the captioner's grasp-width features (--model.tag_grasp_bins): each gripper's most-closed value on bins
-    grasp = TagHead(
-        8, {"action": ["-"]}, joint_dim=14, trace_width=0, grasp_bins=args.grasp_bins
-    ).grasp_features
+    centers = torch.linspace(*GRASP_RANGE, args.grasp_bins)
+    grasp = lambda x: grasp_bins(x, centers)  # noqa: E731
     train_index = indexes["train"]
     every = torch.stack([resample_joints(train_index.joints(i), args.steps) for i in range(len(train_index))])
     overall = JointNormalizer(args.steps, every.shape[-1])

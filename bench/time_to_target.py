@@ -19,6 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from robodesc.checkpoints import TRAINING_STATE_DIR, TRAINING_STEP_FILE  # noqa: E402
 from robodesc.constants import TRAIN_CONFIG_FILE, WEIGHTS_FILE  # noqa: E402
 
 
@@ -62,7 +63,7 @@ def main() -> None:
         predictions = predict(model, dataset, args.strategy, 32, None, False)
         score = compute_tag_metrics(predictions, [dataset.index.tags[i] for i, _ in dataset.samples])["all"]
         # saved with the weights, and never rewritten after (robodesc.refit_probe rewrites the weights)
-        saved = folder / "training_state" / "training_step.json"
+        saved = folder / TRAINING_STATE_DIR / TRAINING_STEP_FILE
         elapsed = (saved if saved.is_file() else folder / WEIGHTS_FILE).stat().st_mtime - t_start
         print(f"step {step:6d}  train time {elapsed:7.0f} s  all {score:6.2f}%", flush=True)
         if reached is None and score >= args.target:

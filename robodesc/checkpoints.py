@@ -31,6 +31,8 @@ logger = logging.getLogger(__name__)
 CHECKPOINTS_DIR = "checkpoints"
 LAST_LINK = "last"
 TRAINING_STATE_DIR = "training_state"
+# The step of a checkpoint, written with its weights at each save (and never rewritten after).
+TRAINING_STEP_FILE = "training_step.json"
 # Fields that may differ between a run and its resumption without changing the result.
 RESUME_FREE_FIELDS = frozenset(
     (
@@ -73,7 +75,7 @@ def save_checkpoint(
         tensors = {f"{pid}.{k}": v.contiguous() for pid, s in sd["state"].items() for k, v in s.items()}
         save_file(tensors, state_dir / "optimizer.safetensors")
         (state_dir / "optimizer_param_groups.json").write_text(json.dumps(sd["param_groups"], indent=1))
-        (state_dir / "training_step.json").write_text(json.dumps({"step": step}) + "\n")
+        (state_dir / TRAINING_STEP_FILE).write_text(json.dumps({"step": step}) + "\n")
     accelerator.wait_for_everyone()
     rng = {"torch": torch.get_rng_state()}
     if torch.cuda.is_available():
@@ -110,7 +112,7 @@ def load_training_state(folder: Path, model: RobodescModel, optimizer, accelerat
     torch.set_rng_state(rng["torch"])
     if "cuda" in rng and torch.cuda.is_available():
         torch.cuda.set_rng_state(rng["cuda"])
-    return int(json.loads((state_dir / "training_step.json").read_text())["step"])
+    return int(json.loads((state_dir / TRAINING_STEP_FILE).read_text())["step"])
 
 
 def check_resumable(folder: Path, cfg: TrainConfig, vocab: Vocabulary) -> None:

@@ -276,12 +276,17 @@ class TagHead(nn.Module):
         return _mix_by_action(per_task, action_logits)
 
 
+def most_closed(raw_trace: Tensor) -> Tensor:
+    """(B, 2): each gripper's most-closed value over the (B, T, D) trace (how wide what it held was)."""
+    return raw_trace[..., list(GRIPPER_CHANNELS)].amin(dim=1).clamp(*GRASP_RANGE)
+
+
 def grasp_bins(raw_trace: Tensor, centers: Tensor) -> Tensor:
     """(B, 2 * n): each gripper's most-closed value over the (B, T, D) trace on Gaussian bins at ``centers``.
 
     Each gripper's n bins sum to ~1 (the bin width is the spacing of ``centers``).
     """
-    closed = raw_trace[..., list(GRIPPER_CHANNELS)].amin(dim=1).clamp(*GRASP_RANGE)  # (B, 2)
+    closed = most_closed(raw_trace)  # (B, 2)
     width = centers[1] - centers[0]
     bins = torch.exp(-0.5 * ((closed[..., None] - centers) / width) ** 2)  # (B, 2, n)
     return (bins / bins.sum(dim=-1, keepdim=True).clamp_min(1e-6)).flatten(1)

@@ -33,7 +33,14 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from robodesc.models.normalize import JointNormalizer
-from robodesc.models.tag_head import GRASP_RANGE, GRIPPER_CHANNELS, IGNORE_TAG, encode_tag_targets, grasp_bins
+from robodesc.models.tag_head import (
+    GRASP_RANGE,
+    GRIPPER_CHANNELS,
+    IGNORE_TAG,
+    encode_tag_targets,
+    grasp_bins,
+    most_closed,
+)
 
 # Tag keys a trace probe may answer for: what was held and how much was poured, never a colour.
 PROBE_KEYS = ("quantity", "object", "object1", "object2")
@@ -104,7 +111,7 @@ class TraceProbe(nn.Module):
 
     def supported(self, raw_trace: Tensor, action: Tensor) -> Tensor:
         """(B,) whether both grippers' most-closed values lie near training grasps of the action."""
-        closed = raw_trace[..., list(GRIPPER_CHANNELS)].amin(dim=1).clamp(*GRASP_RANGE)  # (B, 2)
+        closed = most_closed(raw_trace)  # (B, 2)
         step = self.support_centers[1] - self.support_centers[0]
         bins = ((closed - self.support_centers[0]) / step).round().long().clamp(0, SUPPORT_BINS - 1)  # (B, 2)
         support = self.grasp_support[action]  # (B, 2, bins)
@@ -184,7 +191,7 @@ class TraceProbe(nn.Module):
         masks = (~trace_only, trace_only, torch.ones_like(trace_only))  # the smallest set first
         offsets = [sum(self.sizes[:k]) for k in range(len(self.keys))]
         self.weight.zero_(), self.bias.zero_(), self.accuracy.zero_()
-        closed = traces[..., list(GRIPPER_CHANNELS)].to(x).amin(dim=1).clamp(*GRASP_RANGE)  # (N, 2)
+        closed = most_closed(traces.to(x))  # (N, 2)
         report: dict[str, dict[str, float]] = {}
         gen = torch.Generator().manual_seed(seed)
         for a, action in enumerate(self.actions):
@@ -203,7 +210,6 @@ class TraceProbe(nn.Module):
                 best = max(range(len(masks)), key=lambda i: (scores[i], -i))  # ties: the smaller set
                 w, b = _softmax_regression(x[rows] * masks[best], y, len(seen), l2, iters, lr)
                 cols = torch.tensor([offsets[k] + v for v in seen], device=x.device)
-                self.weight[a, :, offsets[k] : offsets[k] + self.sizes[k]] = 0.0
                 self.weight[a][:, cols] = w * masks[best][:, None]
                 self.bias[a, offsets[k] : offsets[k] + self.sizes[k]] = UNSEEN_LOGIT
                 self.bias[a, cols] = b
