@@ -5,12 +5,14 @@
     python bench/experts.py --tasks pour --episodes 200 --substeps pour=20   # another physics step
 
 Prints one JSON line per task (episodes, successes, rate, per-object rates and counts, failure reasons,
-each failed episode's seed, object and reason, seconds per episode of physics) and, last,
-`min_success_rate=<x>` over tasks and objects. Seeds are the recorder's train slots 0..N-1 of each task
-(a failure is reported, never retried here). With `--condition`, the episodes are those the recorder
-makes under it (its perturbations, its (task, object) pairs). `--substeps TASK=N,...` runs those tasks with N
-MuJoCo steps per 20 Hz control step instead of their own (`TaskBase.substeps`): how each task's step was
-chosen.
+each failed episode's seed, object and reason, tag value counts over the successes, seconds per episode
+of physics) and, last, `min_success_rate=<x>` over tasks and objects. Seeds are the recorder's train
+slots 0..N-1 of each task (a failure is reported, never retried here). With `--condition`, the episodes
+are those the recorder makes under it (its perturbations, its (task, object) pairs). `--substeps
+TASK=N,...` runs those tasks with N MuJoCo steps per 20 Hz control step instead of their own
+(`TaskBase.substeps`): how each task's step was chosen. `--no-carry` simulates Pour's particles from
+the start instead of carrying them with the container until the tilt (`World.carry_particles`): the A/B
+of that choice.
 """
 
 from __future__ import annotations
@@ -47,6 +49,11 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--condition", choices=CONDITIONS, default=None, help="recording condition")
     p.add_argument("--substeps", default="", help="TASK=N,...: physics steps per control step to try")
+    p.add_argument(
+        "--no-carry",
+        action="store_true",
+        help="Pour: simulate the particles' contacts from the start (not carried with the container)",
+    )
     args = p.parse_args()
     for item in filter(None, args.substeps.split(",")):
         name, _, value = item.partition("=")
@@ -55,13 +62,13 @@ def main() -> None:
                 f"--substeps takes TASK=N with a task of {[t.value for t in Task]} and N >= 1; got {item!r}"
             )
         TASKS[Task(name)].substeps = int(value)
-    worlds = WorldPool()
+    worlds = WorldPool(carry_particles=not args.no_carry)
     rates = []
     condition = args.condition or "standard"
     choices = None if args.condition is None else condition_choices(condition, Choices())
     tasks = [t.value for t in condition_tasks(condition, [Task(t) for t in args.tasks.split(",")])]
     for task in tasks:
-        ok, n, per_obj, reasons, failed = 0, 0, defaultdict(Counter), Counter(), []
+        ok, n, per_obj, reasons, failed, tags = 0, 0, defaultdict(Counter), Counter(), [], Counter()
         t0 = time.perf_counter()
         for k in range(args.episodes):
             seed = args.seed + k
@@ -69,6 +76,7 @@ def main() -> None:
             ep = run_episode(world, task, seed, choices, render=False, condition=condition)
             n += 1
             ok += ep.success
+            tags.update(f"{k}={v}" for k, v in ep.tags.items())
             obj = object_of(ep.spec)
             per_obj[obj]["n"] += 1
             per_obj[obj]["ok"] += int(ep.success)
@@ -87,6 +95,8 @@ def main() -> None:
             "per_object_counts": {o: f"{c['ok']}/{c['n']}" for o, c in sorted(per_obj.items())},
             "failures": dict(reasons),
             "failed_episodes": failed,  # rerun one with run_episode(world, task, seed)
+            "tag_counts": dict(sorted(tags.items())),  # over the successes
+            "carry_particles": not args.no_carry,
             "s_per_episode": (time.perf_counter() - t0) / n,
         }
         print(json.dumps(line), flush=True)

@@ -5,7 +5,9 @@
 Records `--episodes` episodes of every implemented task (balanced) at the default settings (128 px,
 5 fps) with one process, splitting its time into simulation, rendering and encoding/writing; records
 the same number again with 2 workers (datatrove shards + merge); and runs the same episodes once more
-with physics and rendering only (no dataset), the floor. Prints JSON lines and the ratios.
+with physics and rendering only (no dataset), the floor. Prints JSON lines and the ratios. `--no-carry`
+simulates Pour's particles throughout instead of carrying them with the container until the tilt
+(`World.carry_particles`): run both back to back for the A/B on one machine.
 Goal (issue): 10,000 episodes with video in <= 4 h on this 2-core machine; per-episode cost <= 1.5x floor.
 """
 
@@ -32,10 +34,18 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--tasks", default="all")
+    p.add_argument(
+        "--no-carry",
+        action="store_true",
+        help="Pour: simulate the particles' contacts throughout (the A/B of carrying them until the tilt)",
+    )
     args = p.parse_args()
+    carry = not args.no_carry
     tmp = Path(tempfile.mkdtemp(prefix="robodesc-throughput-"))
 
-    cfg = RecordConfig(tasks=args.tasks, episodes=args.episodes, root=str(tmp / "one"), seed=0)
+    cfg = RecordConfig(
+        tasks=args.tasks, episodes=args.episodes, root=str(tmp / "one"), seed=0, carry_particles=carry
+    )
     t0 = time.perf_counter()
     summary = record(cfg, progress=False)
     wall1 = time.perf_counter() - t0
@@ -43,6 +53,7 @@ def main() -> None:
     t = summary.timings
     one = {
         "workers": 1,
+        "carry_particles": carry,
         "episodes": n1,
         "wall_s": wall1,
         "episodes_per_hour": 3600 * n1 / wall1,
@@ -60,6 +71,7 @@ def main() -> None:
         seed=0,
         workers=2,
         shard_size=max(1, args.episodes // 4),
+        carry_particles=carry,
     )
     t0 = time.perf_counter()
     record_sharded(cfg2)
@@ -72,7 +84,7 @@ def main() -> None:
     }
     print(json.dumps(two), flush=True)
 
-    worlds = WorldPool(camera_size=cfg.camera_size)
+    worlds = WorldPool(camera_size=cfg.camera_size, carry_particles=carry)
     tasks = cfg.task_list()
     for task in tasks:
         worlds.get(task)  # compile outside the timing, like a long recording amortises it

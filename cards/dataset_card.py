@@ -68,6 +68,7 @@ def card_fields(root: Path) -> dict:
         "control_hz": prov["scene"]["control_hz"],
         "record_every": prov["scene"]["record_every"],
         "physics_ms": _physics_ms(prov["scene"].get("timestep")),
+        "pour_particles": prov["scene"].get("pour_particles"),
         "split": rc["split"],
         "split_offset": prov["seeding"]["split_offsets"][rc["split"]],
         "condition": condition,

@@ -80,7 +80,7 @@ class RecordShard(PipelineStep):
         from dataset_builder.record import record
 
         cfg = self.shard_config(rank)
-        worlds = worker_worlds(cfg.camera_size)
+        worlds = worker_worlds(cfg.camera_size, cfg.carry_particles)
         # A worker outlives a killed parent recorder; it stops at its next episode (the shard stays
         # finalized and resumable) rather than write on beside the rerun, which waits for its lock.
         parent = os.getppid()
@@ -110,16 +110,17 @@ class RecordShard(PipelineStep):
 # This worker process's compiled worlds, kept from shard to shard (datatrove's local executor runs many
 # shards per process): compiling the five task scenes and starting their renderers again for every shard
 # of 25 episodes cost seconds per episode. Episodes only ever `reset()` a world, as in a one-process run.
-_WORKER_WORLDS: dict[int, object] = {}
+_WORKER_WORLDS: dict[tuple[int, bool], object] = {}
 
 
-def worker_worlds(camera_size: int):
-    """The `WorldPool` of this process for `camera_size`, made on first use."""
+def worker_worlds(camera_size: int, carry_particles: bool = True):
+    """The `WorldPool` of this process for `camera_size` (and particle carrying), made on first use."""
     from dataset_builder.episode import WorldPool
 
-    if camera_size not in _WORKER_WORLDS:
-        _WORKER_WORLDS[camera_size] = WorldPool(camera_size=camera_size)
-    return _WORKER_WORLDS[camera_size]
+    key = (camera_size, carry_particles)
+    if key not in _WORKER_WORLDS:
+        _WORKER_WORLDS[key] = WorldPool(camera_size=camera_size, carry_particles=carry_particles)
+    return _WORKER_WORLDS[key]
 
 
 # ------------------------------------------------------------------------------ progress and summary

@@ -26,10 +26,13 @@ class WorldPool:
 
     Args:
         camera_size: Front-camera image side.
+        carry_particles: Pour's particles ride with their container until the tilt
+            (`World.carry_particles`); False simulates them throughout.
     """
 
-    def __init__(self, camera_size: int = 128):
+    def __init__(self, camera_size: int = 128, carry_particles: bool = True):
         self.camera_size = camera_size
+        self.carry_particles = carry_particles
         self._worlds: dict[tuple, object] = {}
 
     def get(self, task: Task | str, variant: str = STANDARD):
@@ -42,7 +45,11 @@ class WorldPool:
         if key not in self._worlds:
             shapes = None if variant == STANDARD else shapes_of(variant)
             self._worlds[key] = World(
-                camera_size=self.camera_size, include=key[0] or None, n_particles=key[1], shapes=shapes
+                camera_size=self.camera_size,
+                include=key[0] or None,
+                n_particles=key[1],
+                shapes=shapes,
+                carry_particles=self.carry_particles,
             )
         return self._worlds[key]
 

@@ -81,6 +81,9 @@ class RecordConfig:
     # rendered); the captioner reads the first and last frame and a 64-step resampled trace, and half the
     # frames of 10 fps made an episode about a third cheaper.
     fps: int = 5
+    # Pour: the particles ride with the container from the settle to the tilt (their contacts at rest
+    # were most of a pour's physics); false simulates their contacts throughout (slower)
+    carry_particles: bool = True
     # Generalization condition: standard (the cogent-action pairs held out), cogent_action, lighting,
     # object_variation or motion_variation (thesis Table 4.3)
     condition: str = "standard"
@@ -330,8 +333,20 @@ def _comparable(cfg: RecordConfig) -> dict:
 
 def _comparable_dict(d: dict) -> dict:
     keys = ("tasks", "seed", "split", "camera_size", "fps", "objects", "colors", "repo_id", "first_slot")
-    # datasets recorded before conditions existed are standard ones
-    return {k: d.get(k) for k in keys} | {"condition": d.get("condition") or "standard"}
+    # datasets recorded before conditions existed are standard ones; before particle carrying, simulated
+    return {k: d.get(k) for k in keys} | {
+        "condition": d.get("condition") or "standard",
+        "carry_particles": d.get("carry_particles", False),
+    }
+
+
+def _pour_particles(cfg: RecordConfig) -> dict | None:
+    """How Pour's particles were simulated (for the card), or None without Pour."""
+    if Task.POUR not in cfg.task_list():
+        return None
+    from dataset_builder.tasks.pour import N_PARTICLES
+
+    return {"n": N_PARTICLES, "carried_until_tilt": cfg.carry_particles}
 
 
 def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slot: int) -> None:
@@ -364,6 +379,7 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
             "record_every": CONTROL_HZ // cfg.fps,
             "locations_xy": {k.value: v for k, v in LOCATION_XY.items()},
             "location_jitter": JITTER,
+            "pour_particles": _pour_particles(cfg),
         },
         "condition": {
             "name": cfg.condition,
@@ -400,6 +416,36 @@ def keep_scheduling() -> Iterator[None]:
             os.sched_setscheduler(0, policy, param)
 
 
+@contextlib.contextmanager
+def skip_noop_embedding() -> Iterator[None]:
+    """Skips lerobot's image embedding of an episode's rows where no column holds images.
+
+    `save_episode` runs `embed_images` on every episode: a per-row `datasets.map` of `embed_table_storage`,
+    which rewrites only the columns whose features need their storage embedded (`datasets.Image` and the
+    like). Our camera is a video, kept outside the parquet, so the map leaves the rows as they are, at ~4
+    ms a frame: more than encoding the video (cProfile of 8 Pick episodes, 248 frames: 0.96 s against
+    0.71 s). Inside the block `embed_images` runs only when
+    `datasets.features.features.require_storage_embed` says a feature needs it; without that hook (another
+    lerobot) the block changes nothing.
+    """
+    from datasets.features.features import require_storage_embed
+    from lerobot.datasets import dataset_writer
+
+    original = getattr(dataset_writer, "embed_images", None)
+    if original is None:
+        yield
+        return
+
+    def embed_images(dataset):
+        return original(dataset) if require_storage_embed(dataset.features) else dataset
+
+    dataset_writer.embed_images = embed_images
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = original
+
+
 def write_episode(ds, ep, captions) -> None:
     """Appends one successful episode to the dataset."""
     tags = json.dumps(ep.tags, sort_keys=True)
@@ -421,7 +467,7 @@ def write_episode(ds, ep, captions) -> None:
                 F.TASK: captions.canonical,
             }
         )
-    with keep_scheduling():
+    with keep_scheduling(), skip_noop_embedding():
         ds.save_episode(parallel_encoding=False)
 
 
@@ -497,7 +543,7 @@ def _record(cfg: RecordConfig, progress: bool, worlds, stop: Callable[[], bool] 
         return summary
     own_worlds = worlds is None
     if own_worlds:
-        worlds = WorldPool(camera_size=cfg.camera_size)
+        worlds = WorldPool(camera_size=cfg.camera_size, carry_particles=cfg.carry_particles)
     every = CONTROL_HZ // cfg.fps
     t0 = time.perf_counter()
     bar = tqdm(

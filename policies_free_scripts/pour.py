@@ -115,6 +115,9 @@ def expert(world, spec) -> Actions:
     grasp = np.array([pos[0], pos[1], bottom + GRASP_HEIGHT]) + GRASP_DEPTH * a0
     # 1. side grasp of the solid lower body: pre-grasp 13 cm back and 5 cm up, 7 cm back, grasp
     yield from mo.hold(6)  # the particles settle in the cavity
+    # the particles ride with the container until the tilt: at rest, their contacts were most of a pour's
+    # physics (`World.carry_particles`; a world made with carry_particles=False simulates them throughout)
+    world.carry_particles(spec.body, spec.n_particles)
     yield from mo.to_pose(side, grasp - 0.13 * a0 + (0, 0, 0.05), R_side, 40, best=True)
     yield from mo.to_pose(side, grasp - 0.07 * a0, R_side, 20)
     yield from mo.to_pose(side, grasp, R_side, 20)
@@ -148,6 +151,7 @@ def expert(world, spec) -> Actions:
     target = bowl[:2] - short * c[:2]  # where the lip should be when the particles start to flow
     pour = np.array([target[0] - aim[0], target[1] - aim[1], z])
     yield from mo.line(side, pour, R_pour, 50)
+    world.release_particles()  # the contact physics again, to settle for the hold and flow at the tilt
     yield from mo.hold(5)
     # 3. roll about the approach axis (wrist_3 only) in the direction that swings the opening to c, until
     #    the plan's share of the particles has left the container; then back upright

@@ -102,6 +102,56 @@ class Body:
     half_height: float
 
 
+def _quat_left(q: np.ndarray) -> np.ndarray:
+    """The (4, 4) matrix L with L @ b = q * b (Hamilton product, quaternions as w, x, y, z)."""
+    w, x, y, z = q
+    return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
+
+
+def _quat_mat(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a unit quaternion (w, x, y, z)."""
+    out = np.empty(9)
+    mujoco.mju_quat2Mat(out, q / np.linalg.norm(q))
+    return out.reshape(3, 3)
+
+
+@dataclass
+class _Carried:
+    """Particles fixed in a carrier's frame (`World.carry_particles`): poses relative to its free joint."""
+
+    carrier: Body
+    parts: list[Body]
+    qpos: np.ndarray  # (n, 7) qpos addresses of the particles' free joints
+    dof: np.ndarray  # (n, 6) dof addresses
+    p_rel: np.ndarray  # (n, 3) positions in the carrier's frame
+    q_rel: np.ndarray  # (n, 4) orientations relative to the carrier's
+    R_rel: np.ndarray  # (n, 3, 3) the same as rotation matrices
+
+    @classmethod
+    def of(cls, d: mujoco.MjData, carrier: Body, parts: list[Body]) -> _Carried:
+        qpos = np.array([np.arange(p.qpos, p.qpos + 7) for p in parts])
+        dof = np.array([np.arange(p.dof, p.dof + 6) for p in parts])
+        c = d.qpos[carrier.qpos : carrier.qpos + 7]
+        q_inv = c[3:] * (1.0, -1.0, -1.0, -1.0) / np.dot(c[3:], c[3:])
+        pq = d.qpos[qpos]
+        p_rel = (pq[:, :3] - c[:3]) @ _quat_mat(c[3:])  # R^T (p - c), row-wise
+        q_rel = pq[:, 3:] @ _quat_left(q_inv).T
+        R_rel = np.array([_quat_mat(q) for q in q_rel])
+        return cls(carrier, parts, qpos, dof, p_rel, q_rel, R_rel)
+
+    def sync(self, d: mujoco.MjData) -> None:
+        """Puts every particle at its place in the carrier's frame, moving with the carrier."""
+        c = d.qpos[self.carrier.qpos : self.carrier.qpos + 7]
+        v = d.qvel[self.carrier.dof : self.carrier.dof + 6]
+        R = _quat_mat(c[3:])
+        offset = self.p_rel @ R.T
+        d.qpos[self.qpos[:, :3]] = c[:3] + offset
+        d.qpos[self.qpos[:, 3:]] = self.q_rel @ _quat_left(c[3:]).T
+        # free joints: linear velocity in the world frame, angular in the body's own
+        d.qvel[self.dof[:, :3]] = v[:3] + np.cross(R @ v[3:], offset)
+        d.qvel[self.dof[:, 3:]] = self.R_rel.transpose(0, 2, 1) @ v[3:]  # R_rel^T w: each particle's frame
+
+
 def _subtree_bodies(m: mujoco.MjModel, root: int) -> list[int]:
     out = [root]
     for b in range(root + 1, m.nbody):
@@ -120,6 +170,8 @@ class World:
         include: Model names of the objects to compile (default all; see `BimanualTable`).
         shapes: Object dimensions (default the standard ones; `dataset_builder.world.variants`). Tasks and
             experts read them back from `World.shapes`.
+        carry_particles: Let `carry_particles` carry Pour's particles with their container; False
+            simulates their contacts throughout (slower; the A/B of that choice).
     """
 
     def __init__(
@@ -129,6 +181,7 @@ class World:
         n_particles: int | None = None,
         include=None,
         shapes: SceneShapes | None = None,
+        carry_particles: bool = True,
     ):
         kwargs = {} if n_particles is None else {"n_particles": n_particles}
         self.env = BimanualTable(lowpoly=lowpoly, include=include, shapes=shapes, **kwargs)
@@ -146,6 +199,8 @@ class World:
         self.arms = {arm.side: arm for arm in self._make_arms()}
         self.bodies = {name: self._make_body(name) for name in self.env.all_objects}
         self.particles = [self._make_body(p.name) for p in self.env.particles]
+        self._carried: _Carried | None = None
+        self.carry_enabled = carry_particles
         self._to_servos()
         self._collision_groups()
         self.table_geom = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_GEOM, "table_collision")
@@ -250,6 +305,7 @@ class World:
     def reset(self) -> None:
         """Restores the initial state: arms at home, grippers open, every object parked."""
         mujoco.mj_resetData(self.m, self.d)
+        self._carried = None
         self.d.qpos[:] = self.home_qpos
         self.set_lighting(None)
         for body in [*self.bodies.values(), *self.particles]:
@@ -364,7 +420,61 @@ class World:
             self.d.ctrl[arm.grip_act] = GRIPPER_CLOSED_CTRL * (
                 1.0 - float(np.clip(action[off + 6], 0.0, 1.0))
             )
-        mujoco.mj_step(self.m, self.d, nstep=self.substeps * n)
+        if self._carried is None:
+            mujoco.mj_step(self.m, self.d, nstep=self.substeps * n)
+            return
+        for _ in range(n):  # carried particles: put back in place around every control step
+            self._carried.sync(self.d)
+            mujoco.mj_step(self.m, self.d, nstep=self.substeps)
+        self._carried.sync(self.d)
+
+    # ----------------------------------------------------------------------------------------- carrying
+    def carry_particles(self, name: str, n: int) -> None:
+        """The first `n` particles ride rigidly with object `name` (a container) until `release_particles`.
+
+        Resting in a container that is only reached for, grasped and carried, Pour's particles are most of
+        a pour's physics: their stacked contacts keep the constraint solver at its iteration cap while
+        nothing happens to them. Carried, their collisions are off, their weight is held up
+        (`xfrc_applied`), and around every control step each is put back at its pose in the container's
+        frame with the container's velocity at that point. In between they drift from it by the
+        container's change of velocity over the step: a few millimetres at most, when the fingers close on
+        it (half a pixel at 128 px, inside the cavity). `release_particles` puts them back exactly, at rest
+        in the container, and the expert releases them before the tilt, where they flow under the full
+        contact physics again.
+
+        A world made with `carry_particles=False` leaves them to the physics (this is then a no-op).
+
+        Raises:
+            ValueError: If particles are carried already or `n` is outside 1..len(particles).
+        """
+        if self._carried is not None:
+            raise ValueError("the particles are carried already; release_particles first")
+        if not 1 <= n <= len(self.particles):
+            raise ValueError(f"can carry 1..{len(self.particles)} particles; got {n}")
+        if not self.carry_enabled:
+            return
+        parts = self.particles[:n]
+        for p in parts:
+            self.m.geom_contype[p.geoms] = 0
+            self.m.geom_conaffinity[p.geoms] = 0
+            self.d.xfrc_applied[p.body, 2] = -self.m.opt.gravity[2] * self.m.body_subtreemass[p.body]
+        self._carried = _Carried.of(self.d, self.body(name), parts)
+
+    def release_particles(self) -> None:
+        """Hands the carried particles back to the physics (collisions on), at rest in the container."""
+        if self._carried is None:
+            return
+        self._carried.sync(self.d)
+        for p in self._carried.parts:
+            self.m.geom_contype[p.geoms] = p.contype
+            self.m.geom_conaffinity[p.geoms] = p.conaffinity
+            self.d.xfrc_applied[p.body] = 0.0
+        self._carried = None
+
+    @property
+    def carrying(self) -> bool:
+        """Whether particles ride with a container (`carry_particles`)."""
+        return self._carried is not None
 
     def state(self) -> np.ndarray:
         """The 14-d observation: joint angles + gripper opening per arm, left arm first (float32)."""

@@ -1,3 +1,4 @@
+import contextlib
 import json
 import os
 import subprocess
@@ -153,6 +154,10 @@ def test_existing_dataset_with_other_settings_is_refused(recorded):
     _, root, _ = recorded
     with pytest.raises(RecordError, match="other settings"):
         record(RecordConfig(tasks="pick", episodes=5, root=str(root), seed=5), progress=False)
+    cfg, _, _ = recorded  # the same settings but Pour's particles simulated throughout: other data
+    other = RecordConfig(**{**vars(cfg), "episodes": 5, "carry_particles": False})
+    with pytest.raises(RecordError, match=r"'carry_particles': \(True, False\)"):
+        record(other, progress=False)
 
 
 @pytest.mark.parametrize(
@@ -210,6 +215,72 @@ def test_dataset_card_is_rendered_from_the_dataset(recorded):
     assert 'LeRobotDataset("local/robodesc"' in text and "mastersthesis" in text
     assert "robosuite 1.5.1" in text and "--episodes 3" in text
     assert "**Physics:** MuJoCo steps of 2.0 ms (exchange), 3.125 ms (pick)" in text  # per task
+
+
+def test_dataset_card_says_how_pours_particles_were_simulated(recorded, tmp_path):
+    import shutil
+
+    from cards.dataset_card import render_dataset_card
+    from dataset_builder.record import RecordConfig, _pour_particles
+
+    assert _pour_particles(RecordConfig(tasks="pick,exchange")) is None
+    assert _pour_particles(RecordConfig(tasks="pour")) == {"n": 16, "carried_until_tilt": True}
+    assert _pour_particles(RecordConfig(tasks="pour", carry_particles=False))["carried_until_tilt"] is False
+    _, root, _ = recorded
+    assert "Pour's particles" not in render_dataset_card(root).text  # no Pour in it
+    copy = tmp_path / "ds"
+    shutil.copytree(root, copy)
+    prov_path = copy / "meta" / "robodesc.json"
+    prov = json.loads(prov_path.read_text())
+    prov["scene"]["pour_particles"] = {"n": 16, "carried_until_tilt": True}
+    prov_path.write_text(json.dumps(prov))
+    text = render_dataset_card(copy).text
+    assert "**Pour's particles:** 16 spheres per container; from the moment they" in text
+    prov["scene"]["pour_particles"]["carried_until_tilt"] = False
+    prov_path.write_text(json.dumps(prov))
+    assert "**Pour's particles:** 16 spheres per container.\n" in render_dataset_card(copy).text
+
+
+def test_image_embedding_is_skipped_only_where_no_column_holds_images(tmp_path):
+    import datasets
+    from lerobot.datasets import dataset_writer
+
+    from dataset_builder.record import skip_noop_embedding
+
+    original = dataset_writer.embed_images
+    plain = datasets.Dataset.from_dict({"x": [1, 2]})
+    png = tmp_path / "a.png"
+    png.write_bytes(b"\x89PNG not read until embedded")
+    images = datasets.Dataset.from_dict(
+        {"im": [str(png)]}, features=datasets.Features({"im": datasets.Image()})
+    )
+    with skip_noop_embedding():
+        assert dataset_writer.embed_images is not original
+        assert dataset_writer.embed_images(plain) is plain  # nothing to embed: rows as they are
+        embedded = dataset_writer.embed_images(images)  # a column of images: lerobot's own embedding
+        assert (
+            embedded is not images
+            and embedded.with_format("arrow")["im"][0]["bytes"].as_py() == png.read_bytes()
+        )
+    assert dataset_writer.embed_images is original
+
+
+def test_skipping_the_noop_embedding_writes_the_same_rows(tmp_path, monkeypatch):
+    import pyarrow.parquet as pq
+
+    from dataset_builder import record as R
+
+    def rows(root):
+        files = sorted((root / "data").rglob("*.parquet"))
+        return pq.read_table(files[0]) if files else None
+
+    skipped = tmp_path / "skipped"
+    record(RecordConfig(tasks="pick", episodes=1, root=str(skipped), seed=11, fps=10), progress=False)
+    monkeypatch.setattr(R, "skip_noop_embedding", contextlib.nullcontext)
+    full = tmp_path / "full"
+    record(RecordConfig(tasks="pick", episodes=1, root=str(full), seed=11, fps=10), progress=False)
+    a, b = rows(skipped), rows(full)
+    assert a is not None and a.num_rows > 10 and a.equals(b)
 
 
 def test_cli_help_lists_the_flags():

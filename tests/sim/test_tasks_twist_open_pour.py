@@ -7,6 +7,7 @@ import hashlib
 import subprocess
 import sys
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -224,6 +225,53 @@ def test_pour_quantity_tag_follows_the_measured_fraction(pool, monkeypatch, plan
         want = "partially"
     w.step(ep.actions[-1], n=20)  # the expert's last command keeps the container gripped and upright
     assert PourTask().tags(w, ep.spec)["quantity"] == want, particle_counts(w, ep.spec)
+
+
+def test_pour_particles_ride_with_the_container_until_the_tilt(pool):
+    """Carried from the settle to the tilt (collisions off), the particles are at their places in the lifted
+    container after every control step and are handed back to the contact physics there, before the tilt;
+    the pour still gives its tag."""
+    from dataset_builder.episode import SETTLE_STEPS
+    from dataset_builder.tasks import TASKS, Choices
+
+    w = pool.get(Task.POUR)
+    impl = TASKS[Task.POUR]()
+    rng = np.random.default_rng(3)
+    spec = impl.sample(rng, Choices().for_task(Task.POUR))
+    w.set_substeps(impl.substeps)
+    w.reset()
+    impl.reset_internal(w, spec, rng)
+    w.step(w.state(), n=SETTLE_STEPS)
+    parts = w.particles[: spec.n_particles]
+    geoms = np.concatenate([p.geoms for p in parts])
+
+    c = w.body(spec.body)
+
+    def local() -> np.ndarray:  # particle positions in the container's frame, from the free joints
+        q, R = w.d.qpos[c.qpos : c.qpos + 7], np.empty(9)
+        mujoco.mju_quat2Mat(R, q[3:])
+        return np.array([w.d.qpos[p.qpos : p.qpos + 3] - q[:3] for p in parts]) @ R.reshape(3, 3)
+
+    ref, z0, carried, worst, at_release = None, w.pose(spec.body)[0][2], [], 0.0, None
+    for action in impl.expert(w, spec):
+        carried.append(w.carrying)
+        if w.carrying:
+            ref = local() if ref is None else ref
+            worst = max(worst, float(np.abs(local() - ref).max()))
+            assert not (w.m.geom_contype[geoms] | w.m.geom_conaffinity[geoms]).any()
+            lifted = w.pose(spec.body)[0][2] - z0
+        elif ref is not None and at_release is None:
+            at_release = float(np.abs(local() - ref).max())
+            np.testing.assert_array_equal(w.m.geom_contype[geoms], np.concatenate([p.contype for p in parts]))
+            assert not w.d.xfrc_applied[[p.body for p in parts]].any()
+        w.step(action)
+    first, last = carried.index(True), len(carried) - carried[::-1].index(True)
+    assert 0 < first < last < len(carried) and all(carried[first:last])  # one stretch, not to the end
+    assert lifted > 0.08  # carried up and over, not only at rest
+    assert worst < 1e-9 and at_release < 1e-9, (worst, at_release)
+    ok, reason = impl.check_success(w, spec)
+    assert ok, reason
+    assert impl.tags(w, spec)["quantity"] in {q.value for q in Quantity}
 
 
 # ----------------------------------------------------------------------------------------- determinism

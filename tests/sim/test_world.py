@@ -3,6 +3,7 @@ import json
 import subprocess
 import sys
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -72,6 +73,44 @@ def test_place_color_and_park(world):
     np.testing.assert_allclose(world.m.geom_rgba[vis[0]], COLOR_RGBA[Color.BLUE])
     world.reset()
     assert world.pose("mug")[0][2] < 0
+
+
+def test_carried_particles_follow_their_carrier_reset_drops_them_and_a_world_may_refuse(world):
+    world.reset()
+    assert world.particles, "the default world holds Pour's particles"
+    world.place("mug", (0.0, 0.1), 0.0)
+    for i, p in enumerate(world.particles[:3]):
+        world.place(p.name, (0.0, 0.1, 0.95 + 0.02 * i), on_table=False)
+    with pytest.raises(ValueError, match=r"1\.\."):
+        world.carry_particles("mug", 0)
+    world.carry_particles("mug", 3)
+    assert world.carrying
+    with pytest.raises(ValueError, match="carried already"):
+        world.carry_particles("mug", 3)
+    mug = world.body("mug")
+
+    def in_mug() -> np.ndarray:  # particle positions in the mug's frame, from the free joints
+        q = world.d.qpos[mug.qpos : mug.qpos + 7]
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, q[3:])
+        rel = np.array([world.d.qpos[p.qpos : p.qpos + 3] - q[:3] for p in world.particles[:3]])
+        return rel @ R.reshape(3, 3)
+
+    before = in_mug()
+    world.d.qvel[mug.dof : mug.dof + 3] = (1.0, 0.0, 0.0)  # the mug slides and tips; they go with it
+    world.step(world.state(), n=3)
+    assert world.d.qpos[mug.qpos] > 0.01
+    np.testing.assert_allclose(in_mug(), before, atol=1e-9)  # put back after the step
+    world.reset()
+    assert not world.carrying
+    world.release_particles()  # nothing carried: a no-op
+    assert not world.carrying
+    world.carry_enabled = False  # a World(carry_particles=False): left to the physics
+    try:
+        world.carry_particles("mug", 3)
+        assert not world.carrying
+    finally:
+        world.carry_enabled = True
 
 
 def test_render_shows_a_placed_object(world):
