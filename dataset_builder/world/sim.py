@@ -423,10 +423,9 @@ class World:
         if self._carried is None:
             mujoco.mj_step(self.m, self.d, nstep=self.substeps * n)
             return
-        for _ in range(n):  # carried particles: put back in place around every control step
-            self._carried.sync(self.d)
+        for _ in range(n):  # carried particles: put back in place after every control step
             mujoco.mj_step(self.m, self.d, nstep=self.substeps)
-        self._carried.sync(self.d)
+            self._carried.sync(self.d)
 
     # ----------------------------------------------------------------------------------------- carrying
     def carry_particles(self, name: str, n: int) -> None:
@@ -435,12 +434,12 @@ class World:
         Resting in a container that is only reached for, grasped and carried, Pour's particles are most of
         a pour's physics: their stacked contacts keep the constraint solver at its iteration cap while
         nothing happens to them. Carried, their collisions are off, their weight is held up
-        (`xfrc_applied`), and around every control step each is put back at its pose in the container's
-        frame with the container's velocity at that point. In between they drift from it by the
-        container's change of velocity over the step: a few millimetres at most, when the fingers close on
-        it (half a pixel at 128 px, inside the cavity). `release_particles` puts them back exactly, at rest
-        in the container, and the expert releases them before the tilt, where they flow under the full
-        contact physics again.
+        (`xfrc_applied`), and after every control step (and when carrying starts) each is put back at
+        its pose in the container's frame with the container's velocity at that point. In between they
+        drift from it by the container's change of velocity over the step: a few millimetres at most,
+        when the fingers close on it (half a pixel at 128 px, inside the cavity). `release_particles`
+        puts them back exactly, at rest in the container, and the expert releases them before the tilt,
+        where they flow under the full contact physics again.
 
         A world made with `carry_particles=False` leaves them to the physics (this is then a no-op).
 
@@ -459,6 +458,7 @@ class World:
             self.m.geom_conaffinity[p.geoms] = 0
             self.d.xfrc_applied[p.body, 2] = -self.m.opt.gravity[2] * self.m.body_subtreemass[p.body]
         self._carried = _Carried.of(self.d, self.body(name), parts)
+        self._carried.sync(self.d)  # moving with the container from the first step
 
     def release_particles(self) -> None:
         """Hands the carried particles back to the physics (collisions on), at rest in the container."""
