@@ -12,7 +12,8 @@ are those the recorder makes under it (its perturbations, its (task, object) pai
 TASK=N,...` runs those tasks with N MuJoCo steps per 20 Hz control step instead of their own
 (`TaskBase.substeps`): how each task's step was chosen. `--no-carry` simulates Pour's particles from
 the start instead of carrying them with the container until the tilt (`World.carry_particles`): the A/B
-of that choice.
+of that choice. `--integrator implicitfast` steps MuJoCo with robosuite's integrator instead of ours
+(`dataset_builder.world.sim.INTEGRATOR`): the A/B of that one.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from dataset_builder.conditions import CONDITIONS, condition_choices, condition_
 from dataset_builder.episode import WorldPool, run_episode  # noqa: E402
 from dataset_builder.language.schema import Task  # noqa: E402
 from dataset_builder.tasks import TASKS, Choices  # noqa: E402
+from dataset_builder.world.sim import INTEGRATOR, INTEGRATORS  # noqa: E402
 
 
 def object_of(spec) -> str:
@@ -54,6 +56,12 @@ def main() -> None:
         action="store_true",
         help="Pour: simulate the particles' contacts from the start (not carried with the container)",
     )
+    p.add_argument(
+        "--integrator",
+        choices=sorted(INTEGRATORS),
+        default=INTEGRATOR,
+        help=f"MuJoCo integrator (default {INTEGRATOR}, the recorder's)",
+    )
     args = p.parse_args()
     for item in filter(None, args.substeps.split(",")):
         name, _, value = item.partition("=")
@@ -62,7 +70,7 @@ def main() -> None:
                 f"--substeps takes TASK=N with a task of {[t.value for t in Task]} and N >= 1; got {item!r}"
             )
         TASKS[Task(name)].substeps = int(value)
-    worlds = WorldPool(carry_particles=not args.no_carry)
+    worlds = WorldPool(carry_particles=not args.no_carry, integrator=args.integrator)
     rates = []
     condition = args.condition or "standard"
     choices = None if args.condition is None else condition_choices(condition, Choices())
@@ -97,6 +105,7 @@ def main() -> None:
             "failed_episodes": failed,  # rerun one with run_episode(world, task, seed)
             "tag_counts": dict(sorted(tags.items())),  # over the successes
             "carry_particles": not args.no_carry,
+            "integrator": args.integrator,
             "s_per_episode": (time.perf_counter() - t0) / n,
         }
         print(json.dumps(line), flush=True)

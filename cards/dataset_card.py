@@ -20,6 +20,12 @@ from dataset_builder import features as F
 LICENSE = "apache-2.0"
 
 
+INTEGRATOR_ABOUT = {
+    "euler": "MuJoCo semi-implicit Euler",
+    "implicitfast": "MuJoCo implicitfast",  # datasets recorded before session 10
+}
+
+
 def _physics_ms(timestep: dict | float | None) -> dict[str, float]:
     """MuJoCo step in ms per task (recordings before per-task steps stored one value for every task)."""
     if isinstance(timestep, dict):
@@ -68,6 +74,7 @@ def card_fields(root: Path) -> dict:
         "control_hz": prov["scene"]["control_hz"],
         "record_every": prov["scene"]["record_every"],
         "physics_ms": _physics_ms(prov["scene"].get("timestep")),
+        "integrator": INTEGRATOR_ABOUT.get(prov["scene"].get("integrator", "implicitfast"), "MuJoCo"),
         "pour_particles": prov["scene"].get("pour_particles"),
         "split": rc["split"],
         "split_offset": prov["seeding"]["split_offsets"][rc["split"]],

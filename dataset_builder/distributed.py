@@ -235,13 +235,14 @@ def merge_shards(cfg) -> Path:
 
     from cards.dataset_card import write_dataset_card
     from dataset_builder.language_rows import write_task_aug_rows
-    from dataset_builder.record import RecordError, write_provenance
+    from dataset_builder.record import RecordError, check_same_physics, write_provenance
 
     root = cfg.dataset_root()
     step = RecordShard(dataclasses.asdict(cfg) | {"root": str(root)})
     shards = [step.shard_config(r) for r in range(n_shards(cfg.episodes, cfg.shard_size))]
     for s in shards:
         prov = json.loads((s.dataset_root() / "meta" / F.PROVENANCE_FILE).read_text())
+        check_same_physics(s.dataset_root(), prov)  # a shard left by an older recorder
         if prov["next_slot"] < s.slots().stop:
             raise RecordError(
                 f"shard {s.dataset_root()} is incomplete (next slot {prov['next_slot']}); rerun"

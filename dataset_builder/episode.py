@@ -28,11 +28,14 @@ class WorldPool:
         camera_size: Front-camera image side.
         carry_particles: Pour's particles ride with their container until the tilt
             (`World.carry_particles`); False simulates them throughout.
+        integrator: MuJoCo integrator of every world (`dataset_builder.world.sim.INTEGRATOR` by
+            default; "implicitfast" for the A/B in bench/experts.py).
     """
 
-    def __init__(self, camera_size: int = 128, carry_particles: bool = True):
+    def __init__(self, camera_size: int = 128, carry_particles: bool = True, integrator: str | None = None):
         self.camera_size = camera_size
         self.carry_particles = carry_particles
+        self.integrator = integrator
         self._worlds: dict[tuple, object] = {}
 
     def get(self, task: Task | str, variant: str = STANDARD):
@@ -50,6 +53,7 @@ class WorldPool:
                 n_particles=key[1],
                 shapes=shapes,
                 carry_particles=self.carry_particles,
+                **({} if self.integrator is None else {"integrator": self.integrator}),
             )
         return self._worlds[key]
 

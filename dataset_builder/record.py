@@ -295,6 +295,7 @@ def open_dataset(cfg: RecordConfig):
                 "choose an empty or new folder. Nothing was changed."
             )
         prov = json.loads(prov_path.read_text())
+        check_same_physics(root, prov)
         mine, theirs = _comparable(cfg), _comparable_dict(prov.get("record_config", {}))
         if mine != theirs:
             diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
@@ -340,6 +341,23 @@ def _comparable_dict(d: dict) -> dict:
     }
 
 
+def check_same_physics(root: Path, prov: dict) -> None:
+    """Refuses to add to a dataset (or shard) whose episodes were stepped by another MuJoCo integrator.
+
+    Raises:
+        RecordError: The provenance `prov` of `root` names another integrator than `sim.INTEGRATOR`.
+    """
+    from dataset_builder.world import sim
+
+    theirs = prov.get("scene", {}).get("integrator", "implicitfast")  # before the switch to Euler
+    if theirs != sim.INTEGRATOR:
+        raise RecordError(
+            f"{root} holds episodes simulated with MuJoCo's {theirs!r} integrator; this recorder steps "
+            f"{sim.INTEGRATOR!r}, so adding to it would mix two physics in one dataset. Use another "
+            "--root. Nothing was changed."
+        )
+
+
 def _pour_particles(cfg: RecordConfig) -> dict | None:
     """How Pour's particles were simulated (for the card), or None without Pour."""
     if Task.POUR not in cfg.task_list():
@@ -376,6 +394,7 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
         "scene": {
             "control_hz": CONTROL_HZ,
             "timestep": {t.value: sim.timestep_of(TASKS[t].substeps) for t in cfg.task_list()},
+            "integrator": sim.INTEGRATOR,
             "record_every": CONTROL_HZ // cfg.fps,
             "locations_xy": {k.value: v for k, v in LOCATION_XY.items()},
             "location_jitter": JITTER,

@@ -27,6 +27,16 @@ from dataset_builder.world.scene import FRONT_CAMERA, TABLE_TOP_Z, BimanualTable
 CONTROL_HZ = 20
 TIMESTEP = 0.002  # the default physics step; a task may take fewer, longer ones (`World.set_substeps`)
 N_SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))
+# MuJoCo's semi-implicit Euler (its default), not robosuite's implicitfast. The servos' damping, the only
+# stiff velocity term here, is far inside Euler's explicit bound: kv / armature <= 96 / s (SERVO_KV), so
+# h * kv / I <= 0.3 at the longest step (3.125 ms) against the bound of 2. implicitfast's per-step
+# linearisation and factorisation of the mass matrix were a third of a Pick step and bought nothing
+# (README, Design notes: "Integrator"). Recorded in the provenance; resuming across integrators is refused.
+INTEGRATOR = "euler"
+INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
 
 
 def timestep_of(substeps: int) -> float:
@@ -172,6 +182,8 @@ class World:
             experts read them back from `World.shapes`.
         carry_particles: Let `carry_particles` carry Pour's particles with their container; False
             simulates their contacts throughout (slower; the A/B of that choice).
+        integrator: MuJoCo integrator, "euler" (default, `INTEGRATOR`) or "implicitfast" (robosuite's;
+            the A/B of that choice).
     """
 
     def __init__(
@@ -182,7 +194,10 @@ class World:
         include=None,
         shapes: SceneShapes | None = None,
         carry_particles: bool = True,
+        integrator: str = INTEGRATOR,
     ):
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"`integrator` must be one of {sorted(INTEGRATORS)}. Got {integrator!r}.")
         kwargs = {} if n_particles is None else {"n_particles": n_particles}
         self.env = BimanualTable(lowpoly=lowpoly, include=include, shapes=shapes, **kwargs)
         self.shapes: SceneShapes = self.env.shapes
@@ -190,7 +205,8 @@ class World:
         self.d: mujoco.MjData = self.env.sim.data._data
         self.m.opt.timestep = TIMESTEP
         self.substeps = N_SUBSTEPS
-        self.m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        self.m.opt.integrator = INTEGRATORS[integrator]
+        self.integrator = integrator
         if self.env.particles:
             # Pour's particles in contact make Newton's dense Hessian the cost of a step (5.7 of 7.9 s of
             # a pour episode); conjugate gradient reached the same outcome in 5.3 s (bench/experts.py).

@@ -68,6 +68,20 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
     assert "this run: 3 episodes, wall time 10.0 s, 1080 episodes/hour" in report
     summary.this_run = 1  # a rerun that resumed from 2 recorded episodes rates only its own
     assert "this run: 1 episodes, wall time 10.0 s, 360 episodes/hour" in summary.report()
+    # A shard left by a recorder of other physics (before the switch to Euler) is never merged in.
+    import shutil
+
+    from dataset_builder.distributed import merge_shards, shard_dir
+    from dataset_builder.record import RecordError
+
+    prov_path = shard_dir(merged) / "shard-00001" / "meta" / F.PROVENANCE_FILE
+    prov = json.loads(prov_path.read_text())
+    del prov["scene"]["integrator"]
+    prov_path.write_text(json.dumps(prov))
+    shutil.rmtree(merged)
+    with pytest.raises(RecordError, match=r"shard-00001 holds episodes simulated with .*'implicitfast'"):
+        merge_shards(sharded)
+    assert not merged.exists()
 
 
 def test_a_worker_keeps_its_worlds_from_shard_to_shard():

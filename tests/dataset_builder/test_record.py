@@ -160,6 +160,30 @@ def test_existing_dataset_with_other_settings_is_refused(recorded):
         record(other, progress=False)
 
 
+def test_a_dataset_of_another_integrator_is_neither_resumed_nor_merged(recorded, tmp_path):
+    """Datasets recorded before the switch to Euler (no `integrator` in their provenance) were stepped by
+    implicitfast: adding episodes of other physics to them is refused, and their card says which."""
+    import shutil
+
+    from cards.dataset_card import render_dataset_card
+    from dataset_builder.record import check_same_physics
+
+    cfg, root, _ = recorded
+    prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
+    assert prov["scene"]["integrator"] == "euler"
+    check_same_physics(root, prov)  # the same physics: fine
+    copy = tmp_path / "old"
+    shutil.copytree(root, copy)
+    del prov["scene"]["integrator"]
+    (copy / "meta" / F.PROVENANCE_FILE).write_text(json.dumps(prov))
+    before = sorted(p.relative_to(copy) for p in copy.rglob("*"))
+    again = RecordConfig(**{**vars(cfg), "episodes": 5, "root": str(copy)})
+    with pytest.raises(RecordError, match=r"'implicitfast' integrator.*steps 'euler'.*Nothing was changed"):
+        record(again, progress=False)
+    assert sorted(p.relative_to(copy) for p in copy.rglob("*")) == before
+    assert "**Physics:** MuJoCo implicitfast steps of" in render_dataset_card(copy).text
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
@@ -214,7 +238,7 @@ def test_dataset_card_is_rendered_from_the_dataset(recorded):
     assert "| pick | 2 |" in text and "| exchange | 1 |" in text
     assert 'LeRobotDataset("local/robodesc"' in text and "mastersthesis" in text
     assert "robosuite 1.5.1" in text and "--episodes 3" in text
-    assert "**Physics:** MuJoCo steps of 2.0 ms (exchange), 3.125 ms (pick)" in text  # per task
+    assert "**Physics:** MuJoCo semi-implicit Euler steps of 2.0 ms (exchange), 3.125 ms (pick)" in text
 
 
 def test_dataset_card_says_how_pours_particles_were_simulated(recorded, tmp_path):

@@ -227,6 +227,38 @@ def test_each_task_steps_its_own_physics_timestep_in_a_shared_world(world):
         world.set_substeps(0)
 
 
+def test_the_servos_track_the_same_under_euler_as_under_robosuites_implicitfast(world):
+    """The arms' servo damping is far inside explicit Euler's stability bound: a 0.6 rad step of every
+    joint of both arms ends at the same place under both integrators, at both physics steps in use."""
+    from dataset_builder.world.sim import INTEGRATOR, World
+
+    assert INTEGRATOR == "euler" and world.m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    step = np.array([0.4, -0.3, 0.3, -0.5, 0.5, 0.6])
+    for substeps in (16, 25):
+        traj = {}
+        for integrator in ("euler", "implicitfast"):
+            w = World(include=("soda_can",), n_particles=0, integrator=integrator)
+            w.set_substeps(substeps)
+            action = w.state().copy()
+            action[:6] += step
+            action[7:13] -= step
+            action[[6, 13]] = 0.0  # the grippers close meanwhile
+            rows = []
+            for _ in range(40):
+                w.step(action)
+                rows.append(w.state())
+            assert not w.unstable
+            traj[integrator] = np.array(rows)
+            w.close()
+        euler, implicit = traj["euler"], traj["implicitfast"]
+        arms = np.r_[0:6, 7:13]
+        assert np.abs(euler[:, arms] - implicit[:, arms]).max() < 0.04  # along the way (rad)
+        np.testing.assert_allclose(euler[-1, arms], implicit[-1, arms], atol=1e-4)  # where they end
+        assert np.abs(euler[-1, arms] - action[arms]).max() < 0.01  # on target
+    with pytest.raises(ValueError, match="integrator"):
+        World(include=("soda_can",), n_particles=0, integrator="rk4")
+
+
 def test_an_episode_through_a_simulator_blow_up_is_a_failure(world, monkeypatch):
     """MuJoCo resets the state by itself after a NaN acceleration; the episode must not count as done."""
     import mujoco
