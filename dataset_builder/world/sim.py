@@ -30,8 +30,9 @@ N_SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))
 # MuJoCo's semi-implicit Euler (its default), not robosuite's implicitfast. The servos' damping, the only
 # stiff velocity term here, is far inside Euler's explicit bound: kv / armature <= 96 / s (SERVO_KV), so
 # h * kv / I <= 0.3 at the longest step (3.125 ms) against the bound of 2. implicitfast's per-step
-# linearisation and factorisation of the mass matrix were a third of a Pick step and bought nothing
-# (README, Design notes: "Integrator"). Recorded in the provenance; resuming across integrators is refused.
+# linearisation and factorisation of the mass matrix bought nothing and cost 17% of the physics per episode
+# over the five tasks (paired bench/experts.py; README, Design notes: "Integrator"). Recorded in the
+# provenance; resuming or merging across integrators is refused.
 INTEGRATOR = "euler"
 INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
