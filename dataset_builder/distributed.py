@@ -253,11 +253,16 @@ def merge_shards(cfg) -> Path:
         )
     if root.exists():
         root.rmdir()
+    # One data file and one video file per shard, as recorded: packing them into lerobot's 100/200 MB
+    # files rereads and rewrites the growing file at every shard (each parquet with one row group per
+    # episode so far), quadratic in the shards: 128 s of 1,000 episodes' merge, 23 s without.
     aggregate_datasets(
         repo_ids=[s.repo_id for s in shards],
         aggr_repo_id=cfg.repo_id,
         roots=[s.dataset_root() for s in shards],
         aggr_root=root,
+        concatenate_videos=False,
+        concatenate_data=False,
     )
     from lerobot.datasets import LeRobotDatasetMetadata
 

@@ -58,6 +58,14 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
         np.testing.assert_array_equal(x["states"], y["states"])
         np.testing.assert_array_equal(x["actions"], y["actions"])
     assert record_sharded(sharded) == merged  # complete: a rerun does nothing
+    # One data file and one video file per shard (never the growing files rewritten at every shard),
+    # and the merged dataset passes the validator end to end.
+    from dataset_builder.validate import validate
+
+    assert len(list((merged / "data").rglob("*.parquet"))) == 3
+    assert len(list((merged / "videos").rglob("*.mp4"))) == 3
+    report = validate(merged)
+    assert report.ok and report.episodes == 3, report.text()
     # The final summary and the progress bar read the shards' stats: every episode, per task.
     summary = shard_summary(sharded, merged, wall_s=10.0)
     assert {t.value: n for t, n in summary.recorded.items()} == {"pick": 2, "exchange": 1}
