@@ -16,13 +16,14 @@ from importlib import resources
 from pathlib import Path
 
 from dataset_builder import features as F
+from dataset_builder.record import integrator_of
 
 LICENSE = "apache-2.0"
 
 
 INTEGRATOR_ABOUT = {
     "euler": "MuJoCo semi-implicit Euler",
-    "implicitfast": "MuJoCo implicitfast",  # datasets recorded before session 10
+    "implicitfast": "MuJoCo implicitfast",  # robosuite's; datasets recorded before the switch to Euler
 }
 
 
@@ -74,7 +75,7 @@ def card_fields(root: Path) -> dict:
         "control_hz": prov["scene"]["control_hz"],
         "record_every": prov["scene"]["record_every"],
         "physics_ms": _physics_ms(prov["scene"].get("timestep")),
-        "integrator": INTEGRATOR_ABOUT.get(prov["scene"].get("integrator", "implicitfast"), "MuJoCo"),
+        "integrator": INTEGRATOR_ABOUT.get(integrator_of(prov), "MuJoCo"),
         "pour_particles": prov["scene"].get("pour_particles"),
         "split": rc["split"],
         "split_offset": prov["seeding"]["split_offsets"][rc["split"]],

@@ -77,7 +77,7 @@ class RecordShard(PipelineStep):
 
     def run(self, data=None, rank: int = 0, world_size: int = 1):
         """Records the shard (resuming it, or re-recording it when its files are unreadable)."""
-        from dataset_builder.record import record
+        from dataset_builder.record import RecordMismatchError, record
 
         cfg = self.shard_config(rank)
         worlds = worker_worlds(cfg.camera_size, cfg.carry_particles)
@@ -92,6 +92,8 @@ class RecordShard(PipelineStep):
         }
         try:
             summary = record(cfg, **kw)
+        except RecordMismatchError:  # other settings or physics: the user's call, never re-recorded
+            raise
         except Exception as e:  # a shard killed mid-write: keep its files aside, record it again
             root = cfg.dataset_root()
             if not root.exists():

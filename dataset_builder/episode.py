@@ -29,7 +29,7 @@ class WorldPool:
         carry_particles: Pour's particles ride with their container until the tilt
             (`World.carry_particles`); False simulates them throughout.
         integrator: MuJoCo integrator of every world (`dataset_builder.world.sim.INTEGRATOR` by
-            default; "implicitfast" for the A/B in bench/experts.py).
+            default, None; "implicitfast" for the A/B in bench/experts.py).
     """
 
     def __init__(self, camera_size: int = 128, carry_particles: bool = True, integrator: str | None = None):
@@ -40,7 +40,7 @@ class WorldPool:
 
     def get(self, task: Task | str, variant: str = STANDARD):
         """The world for `task` (its objects and particles only), with the objects of `variant`."""
-        from dataset_builder.world.sim import World
+        from dataset_builder.world.sim import INTEGRATOR, World
         from dataset_builder.world.variants import shapes_of
 
         impl = TASKS[Task(task)]
@@ -53,7 +53,7 @@ class WorldPool:
                 n_particles=key[1],
                 shapes=shapes,
                 carry_particles=self.carry_particles,
-                **({} if self.integrator is None else {"integrator": self.integrator}),
+                integrator=self.integrator or INTEGRATOR,
             )
         return self._worlds[key]
 

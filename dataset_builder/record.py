@@ -56,6 +56,19 @@ class RecordError(ValueError):
     """Bad recorder input; the message names the input and the valid choices."""
 
 
+class RecordMismatchError(RecordError):
+    """The root holds data recorded with other settings or physics: never to be added to or replaced."""
+
+
+# Datasets whose provenance names no integrator were stepped by robosuite's, before the switch to Euler.
+LEGACY_INTEGRATOR = "implicitfast"
+
+
+def integrator_of(prov: dict) -> str:
+    """The MuJoCo integrator that stepped the episodes of a dataset with provenance `prov`."""
+    return prov.get("scene", {}).get("integrator", LEGACY_INTEGRATOR)
+
+
 @dataclass
 class RecordConfig:
     """Configuration of `python -m dataset_builder.record` (each field is documented by the comment above it).
@@ -299,7 +312,7 @@ def open_dataset(cfg: RecordConfig):
         mine, theirs = _comparable(cfg), _comparable_dict(prov.get("record_config", {}))
         if mine != theirs:
             diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
-            raise RecordError(
+            raise RecordMismatchError(
                 f"--root {root} holds a dataset recorded with other settings {diff} (theirs, yours); "
                 "use another --root. Nothing was changed."
             )
@@ -345,13 +358,13 @@ def check_same_physics(root: Path, prov: dict) -> None:
     """Refuses to add to a dataset (or shard) whose episodes were stepped by another MuJoCo integrator.
 
     Raises:
-        RecordError: The provenance `prov` of `root` names another integrator than `sim.INTEGRATOR`.
+        RecordMismatchError: The provenance `prov` of `root` names another integrator than `sim.INTEGRATOR`.
     """
     from dataset_builder.world import sim
 
-    theirs = prov.get("scene", {}).get("integrator", "implicitfast")  # before the switch to Euler
+    theirs = integrator_of(prov)
     if theirs != sim.INTEGRATOR:
-        raise RecordError(
+        raise RecordMismatchError(
             f"{root} holds episodes simulated with MuJoCo's {theirs!r} integrator; this recorder steps "
             f"{sim.INTEGRATOR!r}, so adding to it would mix two physics in one dataset. Use another "
             "--root. Nothing was changed."

@@ -90,6 +90,16 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
     with pytest.raises(RecordError, match=r"shard-00001 holds episodes simulated with .*'implicitfast'"):
         merge_shards(sharded)
     assert not merged.exists()
+    # ... nor recorded into again or moved aside as if unreadable: the rerun stops with the reason.
+    import dataclasses
+
+    from dataset_builder.distributed import RecordShard
+    from dataset_builder.record import RecordMismatchError
+
+    step = RecordShard(dataclasses.asdict(sharded) | {"root": str(merged)})
+    with pytest.raises(RecordMismatchError, match="'implicitfast' integrator"):
+        list(step.run(rank=1))
+    assert prov_path.is_file() and not list(shard_dir(merged).glob("shard-00001.broken-*"))
 
 
 def test_a_worker_keeps_its_worlds_from_shard_to_shard():
