@@ -237,11 +237,18 @@ def merge_shards(cfg) -> Path:
 
     from cards.dataset_card import write_dataset_card
     from dataset_builder.language_rows import write_task_aug_rows
-    from dataset_builder.record import RecordError, check_same_physics, write_provenance
+    from dataset_builder.record import (
+        RecordError,
+        RecordMismatchError,
+        check_same_physics,
+        video_encoder_of,
+        write_provenance,
+    )
 
     root = cfg.dataset_root()
     step = RecordShard(dataclasses.asdict(cfg) | {"root": str(root)})
     shards = [step.shard_config(r) for r in range(n_shards(cfg.episodes, cfg.shard_size))]
+    codecs: dict[str, list[str]] = {}
     for s in shards:
         prov = json.loads((s.dataset_root() / "meta" / F.PROVENANCE_FILE).read_text())
         check_same_physics(s.dataset_root(), prov)  # a shard left by an older recorder
@@ -249,6 +256,12 @@ def merge_shards(cfg) -> Path:
             raise RecordError(
                 f"shard {s.dataset_root()} is incomplete (next slot {prov['next_slot']}); rerun"
             )
+        codecs.setdefault(video_encoder_of(s.dataset_root()).vcodec, []).append(s.dataset_root().name)
+    if len(codecs) > 1:
+        raise RecordMismatchError(
+            f"the shards of {root} hold camera videos in different codecs ({codecs}): an older recorder "
+            "wrote some of them. Move those shards aside and rerun to record them again. Nothing was merged."
+        )
     if root.exists() and any(root.iterdir()):
         raise RecordError(
             f"--root {root} already exists; the merged dataset would overwrite it. Nothing changed."

@@ -19,7 +19,34 @@ TASK = "task"
 LANGUAGE_PERSISTENT = "language_persistent"
 ROBOT_TYPE = "bimanual_ur5e"
 PROVENANCE_FILE = "robodesc.json"  # in meta/: versions, record config, scene constants
-CODEC = "libsvtav1"  # lerobot's default; never "auto" (it picks h264_nvenc and fails without a GPU)
+# The camera's video codec: libx264 at crf 23, preset veryfast, a keyframe every 2 frames (lerobot's g).
+# lerobot's default SVT-AV1 (crf 30, preset 12) spends most of an episode's encode setting up its
+# encoder: on two real 69-frame 128 px episodes it took 0.32 CPU-s per episode against 0.04 s here, for
+# files of the same size (~1.5 kB a frame) and a higher PSNR (35.7 against 35.3 dB). Never "auto": it
+# picks h264_nvenc and fails without a GPU. Datasets recorded in AV1 keep it when resumed (`encoder_for`).
+CODEC = "h264"
+CRF = 23
+PRESET = "veryfast"
+LEGACY_CODEC = "libsvtav1"  # what datasets recorded before the switch hold ("av1" in their info.json)
+
+
+def encoder_for(info: dict | None = None):
+    """The `RGBEncoderConfig` that episodes of a dataset are encoded with.
+
+    Args:
+        info: The dataset's meta/info.json to add to (its camera's `video.codec`), None for a new dataset.
+
+    Raises:
+        ValueError: The dataset's camera is in a codec this recorder does not write.
+    """
+    from lerobot.configs import RGBEncoderConfig
+
+    codec = None if info is None else info["features"][OBS_IMAGE].get("info", {}).get("video.codec")
+    if codec is None or codec == "h264":
+        return RGBEncoderConfig(vcodec=CODEC, crf=CRF, preset=PRESET)
+    if codec == "av1":
+        return RGBEncoderConfig(vcodec=LEGACY_CODEC)
+    raise ValueError(f"its camera video is {codec!r}; this recorder writes h264 (or av1 to older datasets)")
 
 
 def features(camera_size: int = 128) -> dict[str, dict]:

@@ -296,7 +296,6 @@ def open_dataset(cfg: RecordConfig):
     Raises:
         RecordError: The root exists but is not a robodesc dataset, or was recorded with other settings.
     """
-    from lerobot.configs import RGBEncoderConfig
     from lerobot.datasets import LeRobotDataset
 
     root = cfg.dataset_root()
@@ -309,6 +308,7 @@ def open_dataset(cfg: RecordConfig):
             )
         prov = json.loads(prov_path.read_text())
         check_same_physics(root, prov)
+        encoder = video_encoder_of(root)
         mine, theirs = _comparable(cfg), _comparable_dict(prov.get("record_config", {}))
         if mine != theirs:
             diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
@@ -317,7 +317,9 @@ def open_dataset(cfg: RecordConfig):
                 "use another --root. Nothing was changed."
             )
         try:
-            ds = LeRobotDataset.resume(cfg.repo_id, root=root, video_backend="pyav")
+            ds = LeRobotDataset.resume(
+                cfg.repo_id, root=root, video_backend="pyav", rgb_encoder=encoder, encoder_threads=1
+            )
         except Exception as e:  # e.g. parquet files without footers after a SIGKILL
             raise RecordError(
                 f"--root {root} holds a dataset that cannot be resumed ({type(e).__name__}: {e}); it was "
@@ -333,7 +335,7 @@ def open_dataset(cfg: RecordConfig):
         root=root,
         robot_type=F.ROBOT_TYPE,
         use_videos=True,
-        rgb_encoder=RGBEncoderConfig(vcodec=F.CODEC),
+        rgb_encoder=F.encoder_for(None),
         encoder_threads=1,
         video_backend="pyav",
     )
@@ -369,6 +371,21 @@ def check_same_physics(root: Path, prov: dict) -> None:
             f"{sim.INTEGRATOR!r}, so adding to it would mix two physics in one dataset. Use another "
             "--root. Nothing was changed."
         )
+
+
+def video_encoder_of(root: Path):
+    """The encoder that continues the camera video of the dataset (or shard) at `root` in its own codec.
+
+    Raises:
+        RecordMismatchError: Its camera is in a codec this recorder does not write.
+    """
+    info = json.loads((root / "meta" / "info.json").read_text())
+    try:
+        return F.encoder_for(info)
+    except (KeyError, ValueError) as e:
+        raise RecordMismatchError(
+            f"{root} cannot be added to: {e}. Use another --root. Nothing was changed."
+        ) from None
 
 
 def _pour_particles(cfg: RecordConfig) -> dict | None:
@@ -448,6 +465,17 @@ def keep_scheduling() -> Iterator[None]:
             os.sched_setscheduler(0, policy, param)
 
 
+def quiet_ffmpeg() -> None:
+    """FFmpeg's native log at warnings: libx264 prints a dozen info lines per video file it closes.
+
+    lerobot routes libav's log to Python only while it encodes and then restores FFmpeg's own callback,
+    which prints at FFmpeg's level (info by default) what the encoder logs when it is freed afterwards.
+    """
+    import av.logging
+
+    av.logging.set_libav_level(av.logging.WARNING)
+
+
 @contextlib.contextmanager
 def skip_noop_embedding() -> Iterator[None]:
     """Skips lerobot's image embedding of an episode's rows where no column holds images.
@@ -480,27 +508,31 @@ def skip_noop_embedding() -> Iterator[None]:
 
 def write_episode(ds, ep, captions) -> None:
     """Appends one successful episode to the dataset."""
+    from dataset_builder.memory_frames import frames_in_memory
+    from dataset_builder.pixel_stats import count_pixel_stats
+
     tags = json.dumps(ep.tags, sort_keys=True)
     caps = json.dumps(captions.paraphrases)
     seed = np.array([ep.seed], dtype=np.int64)
     # A resumed dataset already declares lerobot's language columns; they are filled after finalize()
     # (lerobot drops values given at record time), so frames carry None for them.
     language = {k: None for k in ds.features if ds.features[k]["dtype"] == "language"}
-    for t in range(len(ep.states)):
-        ds.add_frame(
-            {
-                **language,
-                F.OBS_STATE: ep.states[t],
-                F.ACTION: ep.actions[t],
-                F.OBS_IMAGE: ep.frames[t],
-                F.TAGS: tags,
-                F.CAPTIONS: caps,
-                F.SEED: seed,
-                F.TASK: captions.canonical,
-            }
-        )
-    with keep_scheduling(), skip_noop_embedding():
-        ds.save_episode(parallel_encoding=False)
+    with frames_in_memory():  # the frames reach the encoder without a PNG round trip
+        for t in range(len(ep.states)):
+            ds.add_frame(
+                {
+                    **language,
+                    F.OBS_STATE: ep.states[t],
+                    F.ACTION: ep.actions[t],
+                    F.OBS_IMAGE: ep.frames[t],
+                    F.TAGS: tags,
+                    F.CAPTIONS: caps,
+                    F.SEED: seed,
+                    F.TASK: captions.canonical,
+                }
+            )
+        with keep_scheduling(), skip_noop_embedding(), count_pixel_stats():
+            ds.save_episode(parallel_encoding=False)
 
 
 # ----------------------------------------------------------------------------------------- main loop
@@ -565,6 +597,7 @@ def _record(cfg: RecordConfig, progress: bool, worlds, stop: Callable[[], bool] 
     from dataset_builder.language_rows import write_task_aug_rows
 
     datasets.disable_progress_bars()  # lerobot's per-episode `Map` bars would bury ours
+    quiet_ffmpeg()
     tasks, choices = cfg.task_list(), cfg.choices()
     ds, next_slot = open_dataset(cfg)
     end = cfg.slots().stop

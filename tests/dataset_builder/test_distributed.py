@@ -82,11 +82,21 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
     from dataset_builder.distributed import merge_shards, shard_dir
     from dataset_builder.record import RecordError
 
+    # Nor a shard whose camera an older recorder wrote in AV1 beside the others' h264.
+    info_path = shard_dir(merged) / "shard-00002" / "meta" / "info.json"
+    info_text = info_path.read_text()
+    assert json.loads(info_text)["features"][F.OBS_IMAGE]["info"]["video.codec"] == "h264"
+    shutil.rmtree(merged)
+    info_path.write_text(info_text.replace('"video.codec": "h264"', '"video.codec": "av1"'))
+    mixed = r"different codecs \(\{'h264': \['shard-00000', 'shard-00001'\], 'libsvtav1'"
+    with pytest.raises(RecordError, match=mixed):
+        merge_shards(sharded)
+    assert not merged.exists()
+    info_path.write_text(info_text)
     prov_path = shard_dir(merged) / "shard-00001" / "meta" / F.PROVENANCE_FILE
     prov = json.loads(prov_path.read_text())
     del prov["scene"]["integrator"]
     prov_path.write_text(json.dumps(prov))
-    shutil.rmtree(merged)
     with pytest.raises(RecordError, match=r"shard-00001 holds episodes simulated with .*'implicitfast'"):
         merge_shards(sharded)
     assert not merged.exists()

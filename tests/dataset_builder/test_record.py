@@ -184,6 +184,43 @@ def test_a_dataset_of_another_integrator_is_neither_resumed_nor_merged(recorded,
     assert "**Physics:** MuJoCo implicitfast steps of" in render_dataset_card(copy).text
 
 
+def test_new_datasets_are_h264_and_an_av1_one_is_resumed_in_av1(recorded, tmp_path, monkeypatch):
+    """The camera codec moved from lerobot's SVT-AV1 to libx264 (dataset_builder.features): a dataset
+    recorded before keeps its codec when resumed, and one in a codec we never write is refused."""
+    import shutil
+
+    from lerobot.configs import RGBEncoderConfig
+
+    from cards.dataset_card import render_dataset_card
+    from dataset_builder.record import RecordMismatchError
+    from dataset_builder.validate import validate
+
+    def codec(root):
+        return json.loads((root / "meta" / "info.json").read_text())["features"][F.OBS_IMAGE]["info"]
+
+    _, root, _ = recorded
+    assert codec(root)["video.codec"] == "h264" and codec(root)["video.crf"] == F.CRF
+    assert "| video (h264) |" in render_dataset_card(root).text
+    old = tmp_path / "av1"
+    with monkeypatch.context() as m:
+        m.setattr(F, "encoder_for", lambda info=None: RGBEncoderConfig(vcodec=F.LEGACY_CODEC))
+        record(RecordConfig(tasks="pick", episodes=1, root=str(old), seed=11, fps=10), progress=False)
+    assert codec(old)["video.codec"] == "av1"
+    summary = record(RecordConfig(tasks="pick", episodes=2, root=str(old), seed=11, fps=10), progress=False)
+    assert summary.resumed_from == 1 and codec(old)["video.codec"] == "av1"
+    report = validate(old)  # both episodes' first and last frames decode from the one AV1 file
+    assert report.ok and report.episodes == 2, report.text()
+    assert "| video (av1) |" in render_dataset_card(old).text
+    foreign = tmp_path / "hevc"
+    shutil.copytree(old, foreign)
+    info = foreign / "meta" / "info.json"
+    info.write_text(info.read_text().replace('"video.codec": "av1"', '"video.codec": "hevc"'))
+    before = sorted(p.relative_to(foreign) for p in foreign.rglob("*"))
+    with pytest.raises(RecordMismatchError, match=r"hevc.*Nothing was changed"):
+        record(RecordConfig(tasks="pick", episodes=3, root=str(foreign), seed=11, fps=10), progress=False)
+    assert sorted(p.relative_to(foreign) for p in foreign.rglob("*")) == before
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
