@@ -357,10 +357,11 @@ def _comparable_dict(d: dict) -> dict:
 
 
 def check_same_physics(root: Path, prov: dict) -> None:
-    """Refuses to add to a dataset (or shard) whose episodes were stepped by another MuJoCo integrator.
+    """Refuses to add to a dataset (or shard) of other physics: another integrator or task timestep.
 
     Raises:
-        RecordMismatchError: The provenance `prov` of `root` names another integrator than `sim.INTEGRATOR`.
+        RecordMismatchError: The provenance `prov` of `root` names another integrator than `sim.INTEGRATOR`,
+            or a task's timestep other than its `substeps` give.
     """
     from dataset_builder.world import sim
 
@@ -370,6 +371,15 @@ def check_same_physics(root: Path, prov: dict) -> None:
             f"{root} holds episodes simulated with MuJoCo's {theirs!r} integrator; this recorder steps "
             f"{sim.INTEGRATOR!r}, so adding to it would mix two physics in one dataset. Use another "
             "--root. Nothing was changed."
+        )
+    mine = {t.value: round(sim.timestep_of(TASKS[t].substeps) * 1000, 4) for t in TASKS}
+    theirs_ms = {k: round(v * 1000, 4) for k, v in prov.get("scene", {}).get("timestep", {}).items()}
+    other = {k: (v, mine[k]) for k, v in theirs_ms.items() if k in mine and v != mine[k]}
+    if other:
+        raise RecordMismatchError(
+            f"{root} holds episodes stepped at other physics timesteps (ms, theirs and this recorder's: "
+            f"{other}), so adding to it would mix two physics in one dataset. Use another --root. "
+            "Nothing was changed."
         )
 
 

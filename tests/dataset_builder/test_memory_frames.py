@@ -9,7 +9,6 @@ import pytest
 
 from dataset_builder import features as F
 from dataset_builder.memory_frames import encode_frames, frames_in_memory
-from dataset_builder.record import RecordConfig, record
 
 
 def _decode(path) -> np.ndarray:
@@ -19,7 +18,8 @@ def _decode(path) -> np.ndarray:
         return np.stack([f.to_ndarray(format="rgb24") for f in c.decode(video=0)])
 
 
-def test_a_recording_is_the_same_with_and_without_the_png_round_trip(tmp_path, monkeypatch):
+@pytest.mark.sim
+def test_a_recording_is_the_same_with_and_without_the_png_round_trip(record_both_ways):
     import pyarrow.parquet as pq
 
     from dataset_builder import memory_frames
@@ -27,17 +27,11 @@ def test_a_recording_is_the_same_with_and_without_the_png_round_trip(tmp_path, m
     def files(root, pattern):
         return sorted(root.rglob(pattern))
 
-    kept = tmp_path / "memory"
-    cfg = {"tasks": "pick,open", "episodes": 2, "seed": 11, "fps": 10}
-    record(RecordConfig(**cfg, root=str(kept)), progress=False)
-
     @contextlib.contextmanager
     def pngs():
         yield {}
 
-    monkeypatch.setattr(memory_frames, "frames_in_memory", pngs)
-    written = tmp_path / "pngs"
-    record(RecordConfig(**cfg, root=str(written)), progress=False)
+    kept, written = record_both_ways(memory_frames, "frames_in_memory", pngs, tasks="pick,open", episodes=2)
     a, b = files(kept, "*.mp4"), files(written, "*.mp4")
     assert len(a) == len(b) == 1
     va, vb = _decode(a[0]), _decode(b[0])

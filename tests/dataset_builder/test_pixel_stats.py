@@ -10,7 +10,6 @@ from lerobot.datasets import compute_stats
 from PIL import Image
 
 from dataset_builder.pixel_stats import PixelCountStats, count_pixel_stats, image_stats
-from dataset_builder.record import RecordConfig, record
 
 
 def _images(seed: int, n: int = 12, size: int = 32) -> np.ndarray:
@@ -93,7 +92,8 @@ def test_inside_the_block_only_the_camera_stats_change_and_the_key_order_holds(t
     assert cam_o["min"].min() >= 0.0 and cam_o["max"].max() <= 1.0  # normalised by 255 as lerobot does
 
 
-def test_a_recorded_episode_has_lerobots_camera_stats_but_exact_moments(tmp_path, monkeypatch):
+@pytest.mark.sim
+def test_a_recorded_episode_has_lerobots_camera_stats_but_exact_moments(record_both_ways):
     import contextlib
 
     import pyarrow.parquet as pq
@@ -104,11 +104,7 @@ def test_a_recorded_episode_has_lerobots_camera_stats_but_exact_moments(tmp_path
         row = pq.read_table(next((root / "meta" / "episodes").rglob("*.parquet"))).to_pylist()[0]
         return {k: np.asarray(v, dtype=np.float64) for k, v in row.items() if k.startswith("stats/")}
 
-    counted = tmp_path / "counted"
-    record(RecordConfig(tasks="pick", episodes=1, root=str(counted), seed=11, fps=10), progress=False)
-    monkeypatch.setattr(pixel_stats, "count_pixel_stats", contextlib.nullcontext)
-    reduced = tmp_path / "reduced"
-    record(RecordConfig(tasks="pick", episodes=1, root=str(reduced), seed=11, fps=10), progress=False)
+    counted, reduced = record_both_ways(pixel_stats, "count_pixel_stats", contextlib.nullcontext)
     ours, theirs = episode_stats(counted), episode_stats(reduced)
     assert list(ours) == list(theirs)  # the same metadata columns in the same order
     cam = "stats/observation.images.front/"

@@ -160,9 +160,10 @@ def test_existing_dataset_with_other_settings_is_refused(recorded):
         record(other, progress=False)
 
 
-def test_a_dataset_of_another_integrator_is_neither_resumed_nor_merged(recorded, tmp_path):
+def test_a_dataset_of_other_physics_is_neither_resumed_nor_merged(recorded, tmp_path):
     """Datasets recorded before the switch to Euler (no `integrator` in their provenance) were stepped by
-    implicitfast: adding episodes of other physics to them is refused, and their card says which."""
+    implicitfast: adding episodes of other physics to them is refused, and their card says which. So is
+    adding to a dataset whose task was stepped at another timestep."""
     import shutil
 
     from cards.dataset_card import render_dataset_card
@@ -182,6 +183,13 @@ def test_a_dataset_of_another_integrator_is_neither_resumed_nor_merged(recorded,
         record(again, progress=False)
     assert sorted(p.relative_to(copy) for p in copy.rglob("*")) == before
     assert "**Physics:** MuJoCo implicitfast steps of" in render_dataset_card(copy).text
+    # Nor one whose Pick was stepped at another timestep (a change of a task's substeps since).
+    prov["scene"]["integrator"] = "euler"
+    prov["scene"]["timestep"]["pick"] = 0.002
+    (copy / "meta" / F.PROVENANCE_FILE).write_text(json.dumps(prov))
+    with pytest.raises(RecordError, match=r"other physics timesteps .*'pick': \(2\.0, 3\.125\).*Nothing"):
+        record(again, progress=False)
+    assert sorted(p.relative_to(copy) for p in copy.rglob("*")) == before
 
 
 def test_new_datasets_are_h264_and_an_av1_one_is_resumed_in_av1(recorded, tmp_path, monkeypatch):
@@ -326,7 +334,7 @@ def test_image_embedding_is_skipped_only_where_no_column_holds_images(tmp_path):
     assert dataset_writer.embed_images is original
 
 
-def test_skipping_the_noop_embedding_writes_the_same_rows(tmp_path, monkeypatch):
+def test_skipping_the_noop_embedding_writes_the_same_rows(record_both_ways):
     import pyarrow.parquet as pq
 
     from dataset_builder import record as R
@@ -335,11 +343,7 @@ def test_skipping_the_noop_embedding_writes_the_same_rows(tmp_path, monkeypatch)
         files = sorted((root / "data").rglob("*.parquet"))
         return pq.read_table(files[0]) if files else None
 
-    skipped = tmp_path / "skipped"
-    record(RecordConfig(tasks="pick", episodes=1, root=str(skipped), seed=11, fps=10), progress=False)
-    monkeypatch.setattr(R, "skip_noop_embedding", contextlib.nullcontext)
-    full = tmp_path / "full"
-    record(RecordConfig(tasks="pick", episodes=1, root=str(full), seed=11, fps=10), progress=False)
+    skipped, full = record_both_ways(R, "skip_noop_embedding", contextlib.nullcontext)
     a, b = rows(skipped), rows(full)
     assert a is not None and a.num_rows > 10 and a.equals(b)
 
