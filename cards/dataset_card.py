@@ -85,7 +85,7 @@ def card_fields(root: Path) -> dict:
         "colors": rc["colors"].split(",") if rc["colors"] != "all" else ["all six"],
         "per_task": dict(sorted(per_task.items())),
         "per_tag": {k: dict(sorted(v.items())) for k, v in sorted(per_tag.items())},
-        "codec": info["features"][F.OBS_IMAGE].get("info", {}).get("video.codec", "unknown codec"),
+        "codec": F.camera_codec(info) or "unknown codec",
         "camera_shape": tuple(info["features"][F.OBS_IMAGE]["shape"]),
         "example_task": example_task,
         "example_tags": json.dumps(example, sort_keys=True) if example else "{}",

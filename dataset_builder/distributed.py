@@ -241,7 +241,6 @@ def merge_shards(cfg) -> Path:
         RecordError,
         RecordMismatchError,
         check_same_physics,
-        video_encoder_of,
         write_provenance,
     )
 
@@ -256,7 +255,8 @@ def merge_shards(cfg) -> Path:
             raise RecordError(
                 f"shard {s.dataset_root()} is incomplete (next slot {prov['next_slot']}); rerun"
             )
-        codecs.setdefault(video_encoder_of(s.dataset_root()).vcodec, []).append(s.dataset_root().name)
+        info = json.loads((s.dataset_root() / "meta" / "info.json").read_text())
+        codecs.setdefault(F.camera_codec(info), []).append(s.dataset_root().name)
     if len(codecs) > 1:
         raise RecordMismatchError(
             f"the shards of {root} hold camera videos in different codecs ({codecs}): an older recorder "
@@ -270,7 +270,7 @@ def merge_shards(cfg) -> Path:
         root.rmdir()
     # One data file and one video file per shard, as recorded: packing them into lerobot's 100/200 MB
     # files rereads and rewrites the growing file at every shard (each parquet with one row group per
-    # episode so far), quadratic in the shards: 128 s of 1,000 episodes' merge, 23 s without.
+    # episode so far), quadratic in the shards: ~125 s of 1,000 episodes' merge, 35 s without (README).
     aggregate_datasets(
         repo_ids=[s.repo_id for s in shards],
         aggr_repo_id=cfg.repo_id,

@@ -30,6 +30,11 @@ PRESET = "veryfast"
 LEGACY_CODEC = "libsvtav1"  # what datasets recorded before the switch hold ("av1" in their info.json)
 
 
+def camera_codec(info: dict) -> str | None:
+    """The camera video's codec named in a dataset's meta/info.json ("h264", "av1"), None before any video."""
+    return (info["features"][OBS_IMAGE].get("info") or {}).get("video.codec")
+
+
 def encoder_for(info: dict | None = None):
     """The `RGBEncoderConfig` that episodes of a dataset are encoded with.
 
@@ -41,7 +46,7 @@ def encoder_for(info: dict | None = None):
     """
     from lerobot.configs import RGBEncoderConfig
 
-    codec = None if info is None else info["features"][OBS_IMAGE].get("info", {}).get("video.codec")
+    codec = None if info is None else camera_codec(info)
     if codec is None or codec == "h264":
         return RGBEncoderConfig(vcodec=CODEC, crf=CRF, preset=PRESET)
     if codec == "av1":

@@ -8,7 +8,8 @@ encoding the video. Pixels are uint8, so one `np.bincount` per channel holds all
 (each of the 256 values lands in the bin `np.histogram` puts it in), hence the same quantiles, min and
 max, and the mean and std from exact integer sums: 0.017 s against 0.27 s for those 69 frames (scratch
 timing), and closer to the truth than lerobot's float32 running reductions (on 1.1M pixels of std 40
-theirs is 0.6% high, its mean 1e-5 off). `tests/test_pixel_stats.py` holds the two side by side.
+theirs is 0.6% high, its mean 1e-5 off). `tests/dataset_builder/test_pixel_stats.py` holds the two
+side by side.
 """
 
 from __future__ import annotations
@@ -92,11 +93,7 @@ def count_pixel_stats() -> Iterator[None]:
         rgb = [k for k in episode_data if _is_rgb(features[k])]
         stats = original({k: v for k, v in episode_data.items() if k not in rgb}, features)
         for key in rgb:
-            images = compute_stats.sample_images(episode_data[key])
-            if images.dtype != np.uint8:
-                stats[key] = original({key: episode_data[key]}, features)[key]
-                continue
-            counted = image_stats(images)
+            counted = image_stats(compute_stats.sample_images(episode_data[key]))  # uint8 as sampled
             stats[key] = {k: v if k == "count" else np.squeeze(v / 255.0, axis=0) for k, v in counted.items()}
         return {k: stats[k] for k in episode_data if k in stats}  # lerobot's key order: the metadata columns
 

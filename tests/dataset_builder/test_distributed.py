@@ -88,7 +88,7 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
     assert json.loads(info_text)["features"][F.OBS_IMAGE]["info"]["video.codec"] == "h264"
     shutil.rmtree(merged)
     info_path.write_text(info_text.replace('"video.codec": "h264"', '"video.codec": "av1"'))
-    mixed = r"different codecs \(\{'h264': \['shard-00000', 'shard-00001'\], 'libsvtav1'"
+    mixed = r"different codecs \(\{'h264': \['shard-00000', 'shard-00001'\], 'av1'"
     with pytest.raises(RecordError, match=mixed):
         merge_shards(sharded)
     assert not merged.exists()
