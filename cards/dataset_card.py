@@ -78,7 +78,7 @@ def card_fields(root: Path) -> dict:
         "integrator": INTEGRATOR_ABOUT.get(integrator_of(prov), "MuJoCo"),
         "pour_particles": prov["scene"].get("pour_particles"),
         "split": rc["split"],
-        "split_offset": prov["seeding"]["split_offsets"][rc["split"]],
+        "split_offset": prov["seeding"]["split_offset"],
         "condition": condition,
         "condition_about": ABOUT.get(condition, ""),
         "objects": rc["objects"].split(",") if rc["objects"] != "all" else ["all five"],

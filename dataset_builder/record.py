@@ -11,7 +11,7 @@ Data flow:
 
     slot k (0..N-1) --> task = tasks[k % len(tasks)], seed = split offset + base seed + k
         --> run_episode (world reset, objects placed, expert driven at 20 Hz, success read from the sim)
-        --> failed? retry the slot with seed + ATTEMPT_STRIDE (reported, never written as a success)
+        --> failed? retry the slot with seed + seeding.ATTEMPT_STRIDE (reported, never written as a success)
         --> add_frame x T (state, action, front image, tags, captions, seed) --> save_episode
     --> finalize --> paraphrases as `task_aug` rows in language_persistent --> meta/robodesc.json
 
@@ -39,6 +39,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dataset_builder import features as F
+from dataset_builder import seeding
 from dataset_builder.conditions import CONDITIONS, check_condition, condition_choices, condition_tasks
 from dataset_builder.language import generate
 from dataset_builder.language.schema import Color, GraspObject, Task
@@ -48,8 +49,6 @@ from dataset_builder.tasks import TASKS, Choices
 logger = logging.getLogger(__name__)
 
 CONTROL_HZ = 20
-ATTEMPT_STRIDE = 1_000_000  # retry k of slot s uses seed s + k * stride: disjoint from every first try
-SPLIT_OFFSETS = {"train": 0, "test": 10_000_000}  # disjoint seed ranges per split
 
 
 class RecordError(ValueError):
@@ -73,7 +72,8 @@ def integrator_of(prov: dict) -> str:
 class RecordConfig:
     """Configuration of `python -m dataset_builder.record` (each field is documented by the comment above it).
 
-    Slot k of a recording gets task `tasks[k % len(tasks)]` and seed `split offset + seed + k`.
+    Slot k of a recording gets task `tasks[k % len(tasks)]` and seed `split offset + seed + k`, the split
+    offset being that of the split under the condition (`dataset_builder.seeding`: disjoint blocks).
     """
 
     # Comma-separated tasks, e.g. "pick,exchange"; "all" = every implemented task
@@ -86,7 +86,7 @@ class RecordConfig:
     repo_id: str = "local/robodesc"
     # Base seed: slot k records seed (split offset + seed + k)
     seed: int = 0
-    # Seed range: train or test
+    # Seed range: train, val or test (disjoint blocks, and others per generalization condition)
     split: str = "train"
     # Front camera image side (pixels)
     camera_size: int = 128
@@ -120,8 +120,8 @@ class RecordConfig:
     def __post_init__(self):
         if self.episodes <= 0:
             raise RecordError(f"--episodes must be a positive number of episodes; got {self.episodes}")
-        if self.split not in SPLIT_OFFSETS:
-            raise RecordError(f"--split must be one of {sorted(SPLIT_OFFSETS)}; got {self.split!r}")
+        if self.split not in seeding.SPLITS:
+            raise RecordError(f"--split must be one of {list(seeding.SPLITS)}; got {self.split!r}")
         # (no percent signs in this class body: draccus puts trailing source into argparse help strings)
         if self.fps <= 0 or divmod(CONTROL_HZ, self.fps)[1]:
             valid = [f for f in range(1, CONTROL_HZ + 1) if not divmod(CONTROL_HZ, f)[1]]
@@ -130,16 +130,20 @@ class RecordConfig:
             )
         if not 32 <= self.camera_size <= 1024:
             raise RecordError(f"--camera_size must be between 32 and 1024 pixels; got {self.camera_size}")
-        if self.max_attempts <= 0:
-            raise RecordError(f"--max_attempts must be positive; got {self.max_attempts}")
+        if not 0 < self.max_attempts <= seeding.MAX_ATTEMPTS:
+            raise RecordError(
+                f"--max_attempts must be in [1, {seeding.MAX_ATTEMPTS}]; got {self.max_attempts}"
+            )
         if self.first_slot < 0:
             raise RecordError(f"--first_slot must be >= 0; got {self.first_slot}")
         if self.workers <= 0 or self.shard_size <= 0:
             raise RecordError(
                 f"--workers and --shard_size must be positive; got {self.workers}, {self.shard_size}"
             )
-        if self.seed < 0 or self.seed + self.first_slot + self.episodes > ATTEMPT_STRIDE:
-            raise RecordError(f"--seed must be in [0, {ATTEMPT_STRIDE - self.episodes}]; got {self.seed}")
+        if self.seed < 0 or self.seed + self.first_slot + self.episodes > seeding.ATTEMPT_STRIDE:
+            raise RecordError(
+                f"--seed must be in [0, {seeding.ATTEMPT_STRIDE - self.episodes}]; got {self.seed}"
+            )
         try:
             check_condition(self.condition)
         except ValueError:
@@ -196,7 +200,7 @@ class RecordConfig:
 
     def slot_seed(self, slot: int, attempt: int = 0) -> int:
         """The seed of try `attempt` of episode slot `slot`."""
-        return SPLIT_OFFSETS[self.split] + self.seed + slot + attempt * ATTEMPT_STRIDE
+        return seeding.episode_seed(self.split, self.condition, self.seed, slot, attempt)
 
 
 @dataclass
@@ -426,11 +430,7 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
         "format": "robodesc/1",
         "versions": {p: version(p) for p in ("robodesc", "robosuite", "mujoco", "lerobot", "numpy")},
         "record_config": vars(cfg) | {"tasks_resolved": [t.value for t in cfg.task_list()]},
-        "seeding": {
-            "slot_seed": "split_offset + seed + slot + attempt * attempt_stride",
-            "split_offsets": SPLIT_OFFSETS,
-            "attempt_stride": ATTEMPT_STRIDE,
-        },
+        "seeding": seeding.describe() | {"split_offset": seeding.split_offset(cfg.split, cfg.condition)},
         "scene": {
             "control_hz": CONTROL_HZ,
             "timestep": {t.value: sim.timestep_of(TASKS[t].substeps) for t in cfg.task_list()},

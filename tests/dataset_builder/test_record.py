@@ -238,7 +238,7 @@ def test_new_datasets_are_h264_and_an_av1_one_is_resumed_in_av1(recorded, tmp_pa
         ({"episodes": 0}, "--episodes"),
         ({"episodes": -3}, "--episodes"),
         ({"fps": 7}, "--fps"),
-        ({"split": "val"}, "--split"),
+        ({"split": "holdout"}, "--split"),
     ],
 )
 def test_bad_config_names_the_input_and_lists_valid_values(kwargs, message):
