@@ -73,4 +73,3 @@ def describe() -> dict:
         "block_size": BLOCK_SIZE,
         "split_offsets": {c: {s: split_offset(s, c) for s in SPLITS} for c in CONDITION_RANGE},
     }
-
