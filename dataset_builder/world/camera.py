@@ -1,0 +1,102 @@
+"""Where things are in the front camera's image: forward kinematics of the grip sites and projection.
+
+Both the recorder (grounded language: keypoints and boxes in pixel coordinates of the stored frames) and
+the captioner (where the gripper closed, so where the held object stood in the start frame) need the same
+two facts about the fixed scene: where each arm's grip site is for a 14-d state, and where a world point
+lands in a `camera_size` frame of the front camera. `SceneGeometry` answers both from the compiled model,
+with MuJoCo's own kinematics (`mj_kinematics`) on a scratch state, so it cannot drift from what the
+simulator renders.
+
+Pixel convention: (u, v) with u to the right and v down, (0, 0) the top-left corner of the top-left pixel,
+so pixel (i, j) of an image array covers u in [j, j + 1) and v in [i, i + 1).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+
+from dataset_builder.language.schema import Agent
+from dataset_builder.world.scene import FRONT_CAMERA
+
+# State layout (`World.state`): left arm first, 6 joint angles + 1 gripper opening per arm.
+STATE_ARMS = (Agent.LEFT, Agent.RIGHT)
+ARM_DOF = 6
+STATE_PER_ARM = ARM_DOF + 1
+
+
+class SceneGeometry:
+    """Grip-site kinematics and the front camera's projection of one compiled world.
+
+    Args:
+        world: A `dataset_builder.world.sim.World`; only its model and arm indices are read (a scratch
+            `MjData` is used, the world's own state is never touched).
+        camera_size: Side (pixels) of the square frames the projection is for.
+    """
+
+    def __init__(self, world, camera_size: int):
+        self.m = world.m
+        self.d = mujoco.MjData(self.m)
+        self.camera_size = camera_size
+        self._arm_qpos = [world.arms[side].qpos for side in STATE_ARMS]
+        self._sites = [world.arms[side].site for side in STATE_ARMS]
+        cam = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_CAMERA, FRONT_CAMERA)
+        mujoco.mj_kinematics(self.m, self.d)
+        mujoco.mj_camlight(self.m, self.d)
+        self.cam_pos = self.d.cam_xpos[cam].copy()
+        self.cam_rot = self.d.cam_xmat[cam].reshape(3, 3).copy()  # columns: camera x, y, z in the world
+        fovy = np.deg2rad(self.m.cam_fovy[cam])
+        self.focal = 0.5 * camera_size / np.tan(0.5 * fovy)  # pixels (square pixels, fovy = fovx)
+
+    def grip_poses(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World position and rotation of both grip sites for each 14-d state.
+
+        Args:
+            states: (T, 14) states, left arm first (`World.state`).
+
+        Returns:
+            positions (T, 2, 3) and rotation matrices (T, 2, 3, 3), arm 0 the left robot; the site's z axis
+            is the approach direction and its x axis the closing direction.
+        """
+        states = np.asarray(states, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != STATE_PER_ARM * len(STATE_ARMS):
+            raise ValueError(f"states must be (T, 14); got {states.shape}")
+        pos = np.empty((len(states), 2, 3))
+        rot = np.empty((len(states), 2, 3, 3))
+        for t, s in enumerate(states):
+            for a, qpos in enumerate(self._arm_qpos):
+                self.d.qpos[qpos] = s[a * STATE_PER_ARM : a * STATE_PER_ARM + ARM_DOF]
+            mujoco.mj_kinematics(self.m, self.d)
+            for a, site in enumerate(self._sites):
+                pos[t, a] = self.d.site_xpos[site]
+                rot[t, a] = self.d.site_xmat[site].reshape(3, 3)
+        return pos, rot
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel coordinates of world points in a `camera_size` frame of the front camera.
+
+        Args:
+            points: (..., 3) world positions (m).
+
+        Returns:
+            uv (..., 2) pixel coordinates (module docstring) and depth (...) along the viewing axis (m);
+            points behind the camera have depth <= 0 and meaningless uv.
+        """
+        local = (np.asarray(points, dtype=np.float64) - self.cam_pos) @ self.cam_rot  # (..., 3) camera frame
+        depth = -local[..., 2]  # MuJoCo cameras look along their -z axis
+        safe = np.where(depth > 1e-9, depth, np.nan)
+        half = 0.5 * self.camera_size
+        u = half + self.focal * local[..., 0] / safe
+        v = half - self.focal * local[..., 1] / safe  # camera y is up, image v is down
+        return np.stack([u, v], axis=-1), depth
+
+
+@functools.cache
+def scene_geometry(camera_size: int = 128) -> SceneGeometry:
+    """This process's `SceneGeometry` of the standard scene (the arms and camera only: objects do not move
+    the grip sites or the camera), compiled on first use (~3 s)."""
+    from dataset_builder.world.sim import World
+
+    return SceneGeometry(World(include=(), camera_size=camera_size), camera_size)
