@@ -95,8 +95,10 @@ class SceneGeometry:
 
 @functools.cache
 def scene_geometry(camera_size: int = 128) -> SceneGeometry:
-    """This process's `SceneGeometry` of the standard scene (the arms and camera only: objects do not move
-    the grip sites or the camera), compiled on first use (~3 s)."""
+    """This process's `SceneGeometry` of the standard scene, compiled on first use (~3 s).
+
+    Only the arms and the camera are compiled: objects move neither the grip sites nor the camera.
+    """
     from dataset_builder.world.sim import World
 
     return SceneGeometry(World(include=(), camera_size=camera_size), camera_size)
