@@ -236,7 +236,7 @@ def merge_shards(cfg) -> Path:
     from lerobot.datasets import aggregate_datasets
 
     from cards.dataset_card import write_dataset_card
-    from dataset_builder.language_rows import write_task_aug_rows
+    from dataset_builder.language_rows import merge_sidecars, write_language_rows
     from dataset_builder.record import (
         RecordError,
         RecordMismatchError,
@@ -283,7 +283,8 @@ def merge_shards(cfg) -> Path:
 
     total = LeRobotDatasetMetadata(cfg.repo_id, root=root).total_episodes
     write_provenance(root, cfg, episodes_done=total, next_slot=cfg.slots().stop)
-    write_task_aug_rows(root)
+    merge_sidecars([s.dataset_root() for s in shards], root)  # episode indices changed, seeds did not
+    write_language_rows(root)
     write_dataset_card(root)
     return root
 

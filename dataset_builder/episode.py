@@ -15,6 +15,7 @@ import numpy as np
 
 from dataset_builder.conditions import STANDARD, Perturbation, draw_perturbation
 from dataset_builder.language.schema import Task
+from dataset_builder.language.steps import Step, StepLog
 from dataset_builder.tasks import TASKS, Choices, EpisodeSpec
 from policies_free_scripts.common import PlanningError
 
@@ -83,6 +84,10 @@ class Episode:
         tags: Table 4.1 tags of what happened (only for successes).
         timings: Seconds spent in simulation and rendering.
         perturbation: What the recording condition changed (nothing for the standard condition).
+        steps: The expert's steps, each with the control step of its first action (`StepLog.marks`).
+        step_states: (len(steps), 14) the state each step starts from.
+        qpos: (T, nq) the simulator's positions at each recorded frame (what grounded language renders).
+        record_every: Control steps per recorded frame.
     """
 
     task: Task
@@ -95,11 +100,28 @@ class Episode:
     tags: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     perturbation: Perturbation = field(default_factory=Perturbation)
+    steps: list[tuple[int, Step]] = field(default_factory=list)
+    step_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 14), np.float32))
+    qpos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    record_every: int = 1
 
     @property
     def seed(self) -> int:
         """The episode seed."""
         return self.spec.seed
+
+    def step_frames(self) -> list[tuple[int, Step, np.ndarray]]:
+        """Each step with its first recorded frame and start state; a step no frame falls in is left out."""
+        out: list[tuple[int, Step, np.ndarray]] = []
+        for (t, step), state in zip(self.steps, self.step_states, strict=True):
+            frame = -(-t // self.record_every)  # the first frame recorded at or after control step t
+            if frame >= len(self.states):
+                continue
+            if out and out[-1][0] == frame:
+                out[-1] = (frame, step, state)  # the earlier step ended before any frame was recorded
+            else:
+                out.append((frame, step, state))
+        return out
 
 
 def run_episode(
@@ -152,14 +174,17 @@ def run_episode(
     impl.reset_internal(world, spec, rng)
     t0 = time.perf_counter()
     world.step(world.state(), n=SETTLE_STEPS)
-    states, actions, frames = [], [], []
+    states, actions, frames, qpos = [], [], [], []
     success, reason = False, ""
+    log = StepLog()
     try:
-        for t, action in enumerate(impl.expert(world, spec)):
+        for t, action in enumerate(impl.expert(world, spec, log)):
+            log.stamp(t, world.state)
             if t >= impl.max_steps:
                 raise PlanningError(f"expert exceeded {impl.max_steps} steps")
             if t % record_every == 0:
                 states.append(world.state())
+                qpos.append(world.d.qpos.copy())
                 actions.append(np.asarray(action, dtype=np.float32))
                 if render:
                     t1 = time.perf_counter()
@@ -184,4 +209,8 @@ def run_episode(
         tags=tags,
         timings={"sim_s": t_sim, "render_s": t_render},
         perturbation=perturbation,
+        steps=log.marks,
+        step_states=np.asarray(log.states, np.float32).reshape(-1, 14),
+        qpos=np.asarray(qpos).reshape(len(states), world.m.nq),
+        record_every=record_every,
     )

@@ -16,7 +16,8 @@ TAGS = "annotation.tags"  # JSON object: Table 4.1's tags of the episode (with "
 CAPTIONS = "annotation.captions"  # JSON list: the 4 paraphrases (the canonical sentence is `task`)
 SEED = "episode.seed"  # the seed that regenerates the episode
 TASK = "task"
-LANGUAGE_PERSISTENT = "language_persistent"
+LANGUAGE_PERSISTENT = "language_persistent"  # lerobot's language columns, filled after finalize()
+LANGUAGE_EVENTS = "language_events"
 ROBOT_TYPE = "bimanual_ur5e"
 PROVENANCE_FILE = "robodesc.json"  # in meta/: versions, record config, scene constants
 # The camera's video codec: libx264 at crf 23, preset veryfast, a keyframe every 2 frames (lerobot's g).

@@ -13,7 +13,7 @@ Data flow:
         --> run_episode (world reset, objects placed, expert driven at 20 Hz, success read from the sim)
         --> failed? retry the slot with seed + seeding.ATTEMPT_STRIDE (reported, never written as a success)
         --> add_frame x T (state, action, front image, tags, captions, seed) --> save_episode
-    --> finalize --> paraphrases as `task_aug` rows in language_persistent --> meta/robodesc.json
+    --> finalize --> language rows (paraphrases, steps, grounded VQA) --> meta/robodesc.json
 
 Loading it back: `LeRobotDataset("local/robodesc", root="data/robodesc")` (no network needed).
 Add `--push_to_hub your-name/robodesc` to upload the finished dataset (`dataset_builder.push`); the default
@@ -604,7 +604,7 @@ def _record(cfg: RecordConfig, progress: bool, worlds, stop: Callable[[], bool] 
 
     from cards.dataset_card import write_dataset_card
     from dataset_builder.episode import WorldPool, run_episode
-    from dataset_builder.language_rows import write_task_aug_rows
+    from dataset_builder.language_rows import append_language, episode_language, write_language_rows
 
     datasets.disable_progress_bars()  # lerobot's per-episode `Map` bars would bury ours
     quiet_ffmpeg()
@@ -648,6 +648,8 @@ def _record(cfg: RecordConfig, progress: bool, worlds, stop: Callable[[], bool] 
                 next_slot = slot + 1
                 continue
             t_write = time.perf_counter()
+            # the episode's language is on record before the episode itself (dataset_builder.language_rows)
+            append_language(summary.root, episode_language(world, ep, cfg.fps))
             write_episode(ds, ep, generate(ep.tags, seed=ep.seed))
             summary.timings["write_s"] += time.perf_counter() - t_write
             summary.timings["sim_s"] += ep.timings["sim_s"]
@@ -666,7 +668,7 @@ def _record(cfg: RecordConfig, progress: bool, worlds, stop: Callable[[], bool] 
         ds.finalize()
         if own_worlds:
             worlds.close()
-    write_task_aug_rows(summary.root)
+    write_language_rows(summary.root)
     write_dataset_card(summary.root)
     summary.wall_s = time.perf_counter() - t0
     return summary

@@ -4,7 +4,9 @@
 
 Checks the schema and feature names, every episode's frame count, that video frames decode at each
 episode's first and last timestamp, that tags are valid and agree with what the inverse template engine
-reads from the canonical sentence and from every paraphrase, and that seeds are unique. Prints one line
+reads from the canonical sentence and from every paraphrase, that seeds are unique, and the language
+columns (`dataset_builder.language_check`: lerobot's own validator, subtask timing, the subtasks read
+back to the tags, every bounding box inside the frame and on its object). Prints one line
 per problem (with the episode index) and exits 0 only if everything passes; a folder that is not a
 LeRobotDataset (or a corrupt one) gets a clear error, not a traceback.
 """
@@ -21,6 +23,7 @@ from pathlib import Path
 from dataset_builder import features as F
 from dataset_builder.language import parse
 from dataset_builder.language.schema import validate_tags
+from dataset_builder.language_check import check_language
 from dataset_builder.world.sim import STATE_NAMES
 
 logger = logging.getLogger(__name__)
@@ -100,6 +103,7 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
     for i, e in enumerate(ep_col):
         firsts.setdefault(e, i)
     seeds: dict[int, int] = {}
+    tags_of: dict[int, dict] = {}
     task_of = {int(i): str(t) for t, i in zip(ds.meta.tasks.index, ds.meta.tasks["task_index"], strict=True)}
     for e in range(ds.meta.total_episodes):
         ep = ds.meta.episodes[e]
@@ -132,6 +136,7 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
         if seed in seeds:
             rep.add(e, f"seed {seed} already used by episode {seeds[seed]}")
         seeds[seed] = e
+        tags_of[e] = tags
         if decode_video:
             for idx in (int(ep["dataset_from_index"]), int(ep["dataset_to_index"]) - 1):
                 try:
@@ -140,6 +145,8 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
                         rep.add(e, f"frame {idx} decodes to shape {tuple(img.shape)}")
                 except Exception as err:  # noqa: BLE001 - any decoder failure is a problem to report
                     rep.add(e, f"video frame {idx} does not decode: {type(err).__name__}: {err}")
+    seed_of = {e: s for s, e in seeds.items()}
+    check_language(root, tags_of, seed_of, int(feats[F.OBS_IMAGE]["shape"][0]), rep.add)
     return rep
 
 

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from dataset_builder.language.schema import Agent
+from dataset_builder.language.steps import StepKind, StepLog
 from dataset_builder.world.ik import ArmIK, grip_rotation
 
 Actions = Iterator[np.ndarray]
@@ -45,14 +46,25 @@ def closing_dir(yaw: float) -> np.ndarray:
 
 
 class Motion:
-    """Joint-space motion for both arms of a `World`, keeping the current targets."""
+    """Joint-space motion for both arms of a `World`, keeping the current targets.
 
-    def __init__(self, world):
+    Args:
+        world: The `World` the arms move in.
+        steps: Where the expert's `begin` marks land (the episode runner's log); None: unmarked.
+    """
+
+    def __init__(self, world, steps: StepLog | None = None):
         self.w = world
+        self.steps = steps
         self.ik = {side: ArmIK(world, side) for side in Agent}
         self.q = {side: world.arm_q(side) for side in Agent}
         self.home = {side: self.q[side].copy() for side in Agent}
         self.g = dict.fromkeys(Agent, OPEN)
+
+    def begin(self, kind: StepKind, side: Agent) -> None:
+        """Marks that robot `side` starts step `kind` with the next action (`StepLog.begin`)."""
+        if self.steps is not None:
+            self.steps.begin(kind, side)
 
     def action(self) -> np.ndarray:
         """The current 14-d target."""

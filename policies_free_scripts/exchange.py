@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from dataset_builder.language.schema import Agent
+from dataset_builder.language.steps import StepKind
 from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion, grip_rotation
 from policies_free_scripts.pick import grasp_and_lift, grasp_height
 
@@ -25,9 +26,9 @@ GIVER_DEPTH = (
 )
 
 
-def expert(world, spec) -> Actions:
-    """Scripted Exchange for a `dataset_builder.tasks.exchange.ExchangeSpec`."""
-    mo = Motion(world)
+def expert(world, spec, steps=None) -> Actions:
+    """Scripted Exchange for a `dataset_builder.tasks.exchange.ExchangeSpec`, marking its steps in `steps`."""
+    mo = Motion(world, steps)
     giver, receiver = spec.giver, spec.receiver
     height, depth = grasp_height(spec.object.value, world.shapes)
     depth = GIVER_DEPTH
@@ -41,24 +42,29 @@ def expert(world, spec) -> Actions:
     # 1. receiver below the handover point, gripper up, via a high waypoint so that the wrist flip
     #    happens far above anything on the table
     p_home, R_home = world.site_pose(receiver)
+    mo.begin(StepKind.WAIT_BELOW, receiver)
     yield from mo.to_pose(receiver, p_home + (0.12, 0.0, 0.25), R_home, 25)
     yield from mo.to_pose(receiver, below, R_up, 40, best=True)
     # 2. giver picks the object and carries it (translation only) to the handover point
+    mo.begin(StepKind.REACH, giver)
     yield from grasp_and_lift(mo, giver, spec.body, spec.object.value, lift=0.12, depth=depth)
     site, _ = world.site_pose(giver)
     offset = site - world.pose(spec.body)[0]  # the object may have settled in the fingers
     # arrive from above: the object's path never crosses the receiver's open fingers
+    mo.begin(StepKind.CARRY, giver)
     yield from mo.to_pose(giver, handover + offset + (0, 0, 0.06), R_give, 45)
     yield from mo.to_pose(giver, handover + offset, R_give, 15)
     yield from mo.hold(8)
     # 3. receiver re-plans on the measured object pose and rises onto its lower part
     pos, _ = world.pose(spec.body)
     bottom = pos - (0, 0, height / 2)
+    mo.begin(StepKind.TAKE, receiver)
     yield from mo.to_pose(receiver, bottom + (0, 0, RECEIVER_HEIGHT - 0.05), R_up, 15)
     yield from mo.to_pose(receiver, bottom + (0, 0, RECEIVER_HEIGHT), R_up, 20)
     yield from mo.grip(receiver, CLOSED, 15)
     # 4. giver lets go while the receiver draws the object 1.5 cm down, out of the giver's finger links
     p, _ = world.site_pose(receiver)
+    mo.begin(StepKind.HAND_OVER, giver)
     yield from mo.move({receiver: mo.solve(receiver, p - (0, 0, 0.015), R_up)}, 25, grips={giver: OPEN})
     p, _ = world.site_pose(giver)
     yield from mo.to_pose(giver, p + (0, 0, 0.08), R_give, 15)
@@ -66,6 +72,8 @@ def expert(world, spec) -> Actions:
     #    home path otherwise hits the object)
     p, _ = world.site_pose(receiver)
     toward = 0.12 if receiver is Agent.LEFT else -0.12
+    mo.begin(StepKind.BRING, receiver)
     yield from mo.to_pose(receiver, p + (0, toward, -0.03), R_up, 30)
+    mo.begin(StepKind.RETURN, giver)
     yield from mo.move({giver: mo.home[giver]}, 35)
     yield from mo.hold(10)

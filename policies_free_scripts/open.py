@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataset_builder.language.steps import StepKind
 from dataset_builder.world.scene import TABLE_TOP_Z
 from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion
 
@@ -18,19 +19,23 @@ LIFT = 0.12  # straight lift of the lid before the carry
 RELEASE_GAP = 0.006  # the disk's bottom stops this far above the table when the fingers open
 
 
-def expert(world, spec) -> Actions:
-    """Scripted Open for a `dataset_builder.tasks.open.OpenSpec`."""
-    mo = Motion(world)
+def expert(world, spec, steps=None) -> Actions:
+    """Scripted Open for a `dataset_builder.tasks.open.OpenSpec`, marking its steps in `steps`."""
+    mo = Motion(world, steps)
     side = spec.agent
     lid, _ = world.pose(spec.lid)
     half = world.body(spec.lid).half_height  # the knob's top is the lid's top
     knob_top = lid[2] + half
     R = mo.top_down(spec.grip_yaw)
     grasp = np.array([lid[0], lid[1], knob_top - KNOB_GRIP])
+    mo.begin(StepKind.REACH, side)
     yield from mo.to_pose(side, grasp + (0, 0, 0.10), R, 40, best=True)
+    mo.begin(StepKind.LOWER, side)
     yield from mo.to_pose(side, grasp, R, 25)
     yield from mo.hold(8)  # the servos settle onto the knob before the fingers close
+    mo.begin(StepKind.GRASP, side)
     yield from mo.grip(side, CLOSED, 15)
+    mo.begin(StepKind.LIFT, side)
     yield from mo.to_pose(side, grasp + (0, 0, LIFT), R, 30)
     # the lid may have settled in the fingers: plan the carry on where it hangs now
     site, _ = world.site_pose(side)
@@ -38,9 +43,13 @@ def expert(world, spec) -> Actions:
     target = np.array([*spec.target_xy, 0.0])
     target[2] = TABLE_TOP_Z + half + RELEASE_GAP
     carry_z = site[2]
+    mo.begin(StepKind.CARRY, side)
     yield from mo.to_pose(side, [target[0] + offset[0], target[1] + offset[1], carry_z], R, 45, best=True)
+    mo.begin(StepKind.PUT_DOWN, side)
     yield from mo.to_pose(side, target + offset, R, 30)
+    mo.begin(StepKind.RELEASE, side)
     yield from mo.grip(side, OPEN, 15)
     p, _ = world.site_pose(side)
+    mo.begin(StepKind.RISE, side)
     yield from mo.to_pose(side, p + (0, 0, 0.10), R, 25)
     yield from mo.hold(10)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataset_builder.language.steps import StepKind
 from dataset_builder.world.objects import STANDARD_SHAPES, SceneShapes
 from policies_free_scripts.common import CLOSED, Actions, Motion
 
@@ -28,7 +29,9 @@ def grasp_and_lift(
 ) -> Actions:
     """Top-down grasp of object `name` (kind `kind`) by arm `side`, then a straight lift of `lift` m.
 
-    `depth` (how far below the top the grip site goes) defaults to the kind's pick depth.
+    `depth` (how far below the top the grip site goes) defaults to the kind's pick depth. The move above
+    the object is the caller's reach step (marked by the caller); the descent, grasp and lift are marked
+    here.
     """
     pos, R_obj = mo.w.pose(name)
     yaw = float(np.arctan2(R_obj[1, 0], R_obj[0, 0]))
@@ -38,14 +41,19 @@ def grasp_and_lift(
     R = mo.top_down(yaw)
     above = np.array([pos[0], pos[1], top + 0.10])
     yield from mo.to_pose(side, above, R, 40)
+    mo.begin(StepKind.LOWER, side)
     yield from mo.to_pose(side, [pos[0], pos[1], top - depth], R, 25)
+    mo.begin(StepKind.GRASP, side)
     yield from mo.grip(side, CLOSED, 15)
+    mo.begin(StepKind.LIFT, side)
     yield from mo.to_pose(side, [pos[0], pos[1], top - depth + lift], R, 30)
 
 
-def expert(world, spec) -> Actions:
-    """Scripted Pick for a `dataset_builder.tasks.pick.PickSpec`."""
-    mo = Motion(world)
+def expert(world, spec, steps=None) -> Actions:
+    """Scripted Pick for a `dataset_builder.tasks.pick.PickSpec`, marking its steps in `steps`."""
+    mo = Motion(world, steps)
+    mo.begin(StepKind.REACH, spec.agent)
     yield from mo.hold(3)
     yield from grasp_and_lift(mo, spec.agent, spec.body, spec.object)
+    mo.begin(StepKind.HOLD, spec.agent)
     yield from mo.hold(10)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dataset_builder.language.schema import Agent
+from dataset_builder.language.steps import StepKind
 from dataset_builder.world.ik import grip_rotation
 from dataset_builder.world.objects import pour_cavity
 from policies_free_scripts.common import CLOSED, Actions, Motion, PlanningError
@@ -97,9 +98,9 @@ def pour_frame(world, side: Agent, bowl_xy) -> tuple[np.ndarray, np.ndarray]:
     return a, c
 
 
-def expert(world, spec) -> Actions:
-    """Scripted Pour for a `dataset_builder.tasks.pour.PourSpec`."""
-    mo = Motion(world)
+def expert(world, spec, steps=None) -> Actions:
+    """Scripted Pour for a `dataset_builder.tasks.pour.PourSpec`, marking its steps in `steps`."""
+    mo = Motion(world, steps)
     side = spec.agent
     pos, _ = world.pose(spec.body)
     bottom = pos[2] - world.body(spec.body).half_height
@@ -114,6 +115,7 @@ def expert(world, spec) -> Actions:
     R_side = grip_rotation(a0, -np.cross(UP, a0))
     grasp = np.array([pos[0], pos[1], bottom + GRASP_HEIGHT]) + GRASP_DEPTH * a0
     # 1. side grasp of the solid lower body: pre-grasp 13 cm back and 5 cm up, 7 cm back, grasp
+    mo.begin(StepKind.APPROACH_SIDE, side)
     yield from mo.hold(6)  # the particles settle in the cavity
     # the particles ride with the container until the tilt: at rest, their contacts were most of a pour's
     # physics (`World.carry_particles`; a world made with carry_particles=False simulates them throughout)
@@ -121,10 +123,12 @@ def expert(world, spec) -> Actions:
     yield from mo.to_pose(side, grasp - 0.13 * a0 + (0, 0, 0.05), R_side, 40, best=True)
     yield from mo.to_pose(side, grasp - 0.07 * a0, R_side, 20)
     yield from mo.to_pose(side, grasp, R_side, 20)
+    mo.begin(StepKind.GRASP_SIDE, side)
     yield from mo.grip(side, CLOSED, 15)
     # 2. straight up; then plan on the container as it sits in the hand (the fingers may have pushed it
     #    off-centre along the closing direction, which is the tilt plane at the pour)
     site, _ = world.site_pose(side)
+    mo.begin(StepKind.LIFT, side)
     yield from mo.line(side, site + (0, 0, 0.12), R_side, 30)
     plan = POUR_PLAN[spec.plan, spec.necked]
     site, R_site = world.site_pose(side)
@@ -150,6 +154,7 @@ def expert(world, spec) -> Actions:
     short = AIM_SHORT_NECK if spec.necked else AIM_SHORT
     target = bowl[:2] - short * c[:2]  # where the lip should be when the particles start to flow
     pour = np.array([target[0] - aim[0], target[1] - aim[1], z])
+    mo.begin(StepKind.CARRY, side)
     yield from mo.line(side, pour, R_pour, 50)
     world.release_particles()  # the contact physics again, to settle for the hold and flow at the tilt
     yield from mo.hold(5)
@@ -162,6 +167,7 @@ def expert(world, spec) -> Actions:
         raise PlanningError(f"{side.value}: the tilt needs wrist_3 beyond its range")
     q_tilt = q_up.copy()
     q_tilt[5] += sign * plan.start
+    mo.begin(StepKind.POUR, side)
     yield from mo.move({side: q_tilt}, plan.start_steps)
     tilt, waited, last, quiet = plan.start, 0, 0.0, 0
     while (out := _out_fraction(world, spec)) < plan.stop_fraction - 1e-9 and waited < plan.hold:
@@ -173,12 +179,14 @@ def expert(world, spec) -> Actions:
         mo.q[side] = q_up.copy()
         mo.q[side][5] += sign * tilt
         yield mo.action()
+    mo.begin(StepKind.UPRIGHT, side)
     if plan.snap[1]:
         q_snap = q_up.copy()
         q_snap[5] += sign * max(0.0, tilt - plan.snap[0])
         yield from mo.move({side: q_snap}, plan.snap[1])
     yield from mo.move({side: q_up}, plan.back)
     # 4. a short rise away from the bowl, hold
+    mo.begin(StepKind.WITHDRAW, side)
     yield from mo.line(side, pour + (0, 0, 0.05) - 0.04 * c, R_pour, 20)
     yield from mo.hold(10)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataset_builder.language.steps import StepKind
 from dataset_builder.world.ik import grip_rotation
 from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion
 
@@ -24,9 +25,9 @@ LID_BODY = "twist_jar_lid_main"  # the lid's body in the compiled model (robosui
 LID_GRIP_DEPTH = 0.004  # twister grip site below the lid centre (pads then cover the 2 cm lid)
 
 
-def expert(world, spec) -> Actions:
-    """Scripted Twist for a `dataset_builder.tasks.twist.TwistSpec`."""
-    mo = Motion(world)
+def expert(world, spec, steps=None) -> Actions:
+    """Scripted Twist for a `dataset_builder.tasks.twist.TwistSpec`, marking its steps in `steps`."""
+    mo = Motion(world, steps)
     holder, twister = spec.holder, spec.agent
     body = spec.body
     pos, _ = world.pose(body)
@@ -36,24 +37,32 @@ def expert(world, spec) -> Actions:
         Rz = _rot_z(spec.approach_yaw)
         R_side, pre, back = Rz @ R_side, Rz @ pre, Rz @ back
     # 1. holder: pre-grasp 13 cm back and 5 cm up, 7 cm back, then onto the jar's middle
+    mo.begin(StepKind.APPROACH_SIDE, holder)
     yield from mo.to_pose(holder, pos + pre, R_side, 40, best=True)
     yield from mo.to_pose(holder, pos + back, R_side, 20)
     yield from mo.to_pose(holder, pos, R_side, 20)
+    mo.begin(StepKind.GRASP_SIDE, holder)
     yield from mo.grip(holder, CLOSED, 15)
     # 2. twister: re-planned on the lid where it is now
     lid = world.d.xpos[world.m.body(LID_BODY).id].copy()
     R_top = mo.top_down(spec.approach_yaw)  # standard: top_down(0.0)
+    mo.begin(StepKind.REACH, twister)
     yield from mo.to_pose(twister, lid + (0, 0, 0.10), R_top, 40, best=True)
+    mo.begin(StepKind.LOWER, twister)
     yield from mo.to_pose(twister, lid - (0, 0, LID_GRIP_DEPTH), R_top, 25)
+    mo.begin(StepKind.GRASP, twister)
     yield from mo.grip(twister, CLOSED, 15)
     # 3. turn wrist_3 only (the tool axis is the lid's axis)
     q = mo.q[twister].copy()
     q[5] += TWIST_ANGLE
+    mo.begin(StepKind.TWIST, twister)
     yield from mo.move({twister: q}, TWIST_STEPS)
     yield from mo.hold(5)
     # 4. let go of the lid and rise straight up, slowly at first
+    mo.begin(StepKind.RELEASE, twister)
     yield from mo.grip(twister, OPEN, 20)
     p, R = world.site_pose(twister)
+    mo.begin(StepKind.RISE, twister)
     yield from mo.to_pose(twister, p + (0, 0, 0.02), R, 15)
     yield from mo.to_pose(twister, p + (0, 0, 0.10), R, 20)
     yield from mo.hold(10)

@@ -170,8 +170,8 @@ class TaskBase:
         """Places the episode's objects in the (already reset) world."""
         raise NotImplementedError
 
-    def expert(self, world, spec: EpisodeSpec):
-        """The scripted expert: a generator of 14-d actions."""
+    def expert(self, world, spec: EpisodeSpec, steps=None):
+        """The scripted expert: a generator of 14-d actions, marking its steps in `steps` (a `StepLog`)."""
         raise NotImplementedError
 
     def check_success(self, world, spec: EpisodeSpec) -> tuple[bool, str]:

@@ -55,8 +55,8 @@ class ExchangeTask(TaskBase):
     def reset_internal(self, world, spec: ExchangeSpec, rng: np.random.Generator) -> None:
         spec.place(world)
 
-    def expert(self, world, spec: ExchangeSpec):
-        return exchange_expert.expert(world, spec)
+    def expert(self, world, spec: ExchangeSpec, steps=None):
+        return exchange_expert.expert(world, spec, steps)
 
     def check_success(self, world, spec: ExchangeSpec) -> tuple[bool, str]:
         from dataset_builder.world.scene import TABLE_TOP_Z

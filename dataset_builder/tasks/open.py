@@ -99,8 +99,8 @@ class OpenTask(TaskBase):
         lid_half = world.body(LID).half_height
         world.place(LID, (*spec.pan_xy, pan_top + lid_half + 0.001), spec.pan_yaw, on_table=False)
 
-    def expert(self, world, spec: OpenSpec):
-        return open_expert.expert(world, spec)
+    def expert(self, world, spec: OpenSpec, steps=None):
+        return open_expert.expert(world, spec, steps)
 
     def check_success(self, world, spec: OpenSpec) -> tuple[bool, str]:
         lid, pan = world.body(LID), world.body(PAN)

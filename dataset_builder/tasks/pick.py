@@ -50,9 +50,9 @@ class PickTask(TaskBase):
         spec.place(world)
         self._rest_z = None
 
-    def expert(self, world, spec: PickSpec):
+    def expert(self, world, spec: PickSpec, steps=None):
         self._rest_z = float(world.pose(spec.body)[0][2])
-        return pick_expert.expert(world, spec)
+        return pick_expert.expert(world, spec, steps)
 
     def check_success(self, world, spec: PickSpec) -> tuple[bool, str]:
         z = float(world.pose(spec.body)[0][2])

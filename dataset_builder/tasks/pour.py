@@ -242,8 +242,8 @@ class PourTask(TaskBase):
             z = TABLE_TOP_Z + floor + PARTICLE_RADIUS + 0.0005 + k * pitch
             world.place(f"particle{i}", (cx + layer[j][0], cy + layer[j][1], z), on_table=False)
 
-    def expert(self, world, spec: PourSpec):
-        return pour_expert.expert(world, spec)
+    def expert(self, world, spec: PourSpec, steps=None):
+        return pour_expert.expert(world, spec, steps)
 
     def check_success(self, world, spec: PourSpec) -> tuple[bool, str]:
         n = particle_counts(world, spec)

@@ -84,9 +84,9 @@ class TwistTask(TaskBase):
         world.d.qpos[world.lid_hinge_qpos] = 0.0
         self._yaw0 = None
 
-    def expert(self, world, spec: TwistSpec):
+    def expert(self, world, spec: TwistSpec, steps=None):
         self._yaw0 = _yaw(world.pose(JAR)[1])
-        return twist_expert.expert(world, spec)
+        return twist_expert.expert(world, spec, steps)
 
     def lid_angle(self, world) -> float:
         """The lid's turn relative to the jar (rad), the hinge's angle."""

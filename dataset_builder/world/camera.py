@@ -5,7 +5,8 @@ the captioner (where the gripper closed, so where the held object stood in the s
 two facts about the fixed scene: where each arm's grip site is for a 14-d state, and where a world point
 lands in a `camera_size` frame of the front camera. `SceneGeometry` answers both from the compiled model,
 with MuJoCo's own kinematics (`mj_kinematics`) on a scratch state, so it cannot drift from what the
-simulator renders.
+simulator renders. Given a full simulator position vector it also renders which geom every pixel shows
+(`segment`, occlusion included), the source of bounding boxes (`mask_box`).
 
 Pixel convention: (u, v) with u to the right and v down, (0, 0) the top-left corner of the top-left pixel,
 so pixel (i, j) of an image array covers u in [j, j + 1) and v in [i, i + 1).
@@ -40,6 +41,7 @@ class SceneGeometry:
         self.m = world.m
         self.d = mujoco.MjData(self.m)
         self.camera_size = camera_size
+        self._renderer: mujoco.Renderer | None = None
         self._arm_qpos = [world.arms[side].qpos for side in STATE_ARMS]
         self._sites = [world.arms[side].site for side in STATE_ARMS]
         cam = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_CAMERA, FRONT_CAMERA)
@@ -91,6 +93,53 @@ class SceneGeometry:
         u = half + self.focal * local[..., 0] / safe
         v = half - self.focal * local[..., 1] / safe  # camera y is up, image v is down
         return np.stack([u, v], axis=-1), depth
+
+    def set_positions(self, qpos: np.ndarray) -> None:
+        """Puts the scratch state at simulator positions `qpos` (`MjData.qpos`) and updates its kinematics."""
+        self.d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.m, self.d)
+        mujoco.mj_camlight(self.m, self.d)
+
+    def body_positions(self, qpos: np.ndarray, bodies: np.ndarray) -> np.ndarray:
+        """(n, 3) world positions of body ids `bodies` at simulator positions `qpos`."""
+        self.set_positions(qpos)
+        return self.d.xpos[np.asarray(bodies, dtype=int)].copy()
+
+    def segment(self, qpos: np.ndarray) -> np.ndarray:
+        """(H, W) id of the geom each pixel of the front camera's frame shows at `qpos`; -1 where none.
+
+        The same camera, size and visible geom groups as `World.render` (without multisampling, which would
+        blend ids at the edges), so a mask is exactly the object's pixels in the stored frame.
+        """
+        from dataset_builder.world.sim import RENDER_MSAA, camera_options
+
+        if self._renderer is None:
+            self.m.vis.quality.offsamples = RENDER_MSAA
+            self._renderer = mujoco.Renderer(self.m, self.camera_size, self.camera_size)
+            self._renderer.enable_segmentation_rendering()
+            self._options = camera_options()
+        self.set_positions(qpos)
+        self._renderer.update_scene(self.d, camera=FRONT_CAMERA, scene_option=self._options)
+        seg = self._renderer.render()
+        return np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
+
+    def close(self) -> None:
+        """Frees the segmentation renderer's GL context."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The box (x_min, y_min, x_max, y_max) around a pixel mask, in the pixel convention above.
+
+    Pixel (i, j) covers u in [j, j + 1), v in [i, i + 1), so the box's maxima are one past the last column
+    and row; None for an empty mask.
+    """
+    rows, cols = np.nonzero(mask)
+    if not len(rows):
+        return None
+    return int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1
 
 
 @functools.cache

@@ -14,6 +14,7 @@ to one recorded initial state, so the same seed gives a bitwise identical episod
 from __future__ import annotations
 
 import contextlib
+import functools
 from dataclasses import dataclass, field
 
 import mujoco
@@ -63,6 +64,14 @@ COLOR_RGBA: dict[Color, tuple[float, float, float, float]] = {
     Color.ORANGE: (1.00, 0.55, 0.05, 1.0),
 }
 PARK_Z = -2.0  # parked objects float (gravity-compensated, collisions off) under the floor, out of view
+
+
+def camera_options() -> mujoco.MjvOption:
+    """What the front camera shows: visual geoms only (collision geoms render as coloured robots)."""
+    opt = mujoco.MjvOption()
+    opt.geomgroup[0] = 0
+    opt.sitegroup[:] = 0
+    return opt
 
 
 @dataclass(frozen=True)
@@ -540,17 +549,24 @@ class World:
             # 128 px frame (23 vs 7 ms measured) for edges a 128 px policy or captioner cannot use.
             self.m.vis.quality.offsamples = RENDER_MSAA
             self._renderer = mujoco.Renderer(self.m, self.camera_size, self.camera_size)
-            self._opt = mujoco.MjvOption()
-            self._opt.geomgroup[0] = 0  # hide collision geoms (they render as coloured robots)
-            self._opt.sitegroup[:] = 0
+            self._opt = camera_options()
         r = self._renderer
         r.update_scene(self.d, camera=FRONT_CAMERA, scene_option=self._opt)
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         return r.render().copy()
 
+    @functools.cached_property
+    def geometry(self):
+        """This world's `camera.SceneGeometry`: grip sites, projection and segmentation of its camera."""
+        from dataset_builder.world.camera import SceneGeometry
+
+        return SceneGeometry(self, self.camera_size)
+
     def close(self) -> None:
-        """Frees the renderer's GL context."""
+        """Frees the renderers' GL contexts."""
+        if "geometry" in self.__dict__:
+            self.geometry.close()
         if self._renderer is not None:
             with contextlib.suppress(Exception):
                 self._renderer.close()
