@@ -15,6 +15,7 @@ from collections import Counter, defaultdict
 from importlib import resources
 from pathlib import Path
 
+from cards.language_summary import EXAMPLE, draw_vqa_example, language_rows, style_counts
 from dataset_builder import features as F
 from dataset_builder.record import integrator_of
 
@@ -91,6 +92,8 @@ def card_fields(root: Path) -> dict:
         "example_tags": json.dumps(example, sort_keys=True) if example else "{}",
         "versions": prov["versions"],
         "seeding": prov["seeding"],
+        "styles": style_counts(language_rows(root)),
+        "vqa_example": EXAMPLE if (root / EXAMPLE).is_file() else None,
         "command": "python -m dataset_builder.record "
         + " ".join(f"--{k} {v}" for k, v in rc.items() if k != "tasks_resolved" and v is not None),
         "license": LICENSE,
@@ -115,7 +118,8 @@ def render_dataset_card(root: str | Path):
 
 
 def write_dataset_card(root: str | Path) -> Path:
-    """Renders and writes `<root>/README.md`; returns its path."""
+    """Draws the example frame with its boxes, renders and writes `<root>/README.md`; returns its path."""
+    draw_vqa_example(Path(root), language_rows(Path(root)))
     path = Path(root) / "README.md"
     render_dataset_card(root).save(path)
     return path

@@ -17,6 +17,7 @@ from dataset_builder.conditions import STANDARD, Perturbation, draw_perturbation
 from dataset_builder.language.schema import Task
 from dataset_builder.language.steps import Step, StepLog
 from dataset_builder.tasks import TASKS, Choices, EpisodeSpec
+from dataset_builder.world.camera import Poses
 from policies_free_scripts.common import PlanningError
 
 SETTLE_STEPS = 5  # objects settle on the table before the expert looks at them
@@ -86,7 +87,7 @@ class Episode:
         perturbation: What the recording condition changed (nothing for the standard condition).
         steps: The expert's steps, each with the control step of its first action (`StepLog.marks`).
         step_states: (len(steps), 14) the state each step starts from.
-        qpos: (T, nq) the simulator's positions at each recorded frame (what grounded language renders).
+        poses: The simulator's poses each recorded frame was rendered from (what grounded language renders).
         record_every: Control steps per recorded frame.
     """
 
@@ -102,7 +103,7 @@ class Episode:
     perturbation: Perturbation = field(default_factory=Perturbation)
     steps: list[tuple[int, Step]] = field(default_factory=list)
     step_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 14), np.float32))
-    qpos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    poses: list[Poses] = field(default_factory=list)
     record_every: int = 1
 
     @property
@@ -174,7 +175,7 @@ def run_episode(
     impl.reset_internal(world, spec, rng)
     t0 = time.perf_counter()
     world.step(world.state(), n=SETTLE_STEPS)
-    states, actions, frames, qpos = [], [], [], []
+    states, actions, frames, poses = [], [], [], []
     success, reason = False, ""
     log = StepLog()
     try:
@@ -184,7 +185,7 @@ def run_episode(
                 raise PlanningError(f"expert exceeded {impl.max_steps} steps")
             if t % record_every == 0:
                 states.append(world.state())
-                qpos.append(world.d.qpos.copy())
+                poses.append(Poses.of(world.d))
                 actions.append(np.asarray(action, dtype=np.float32))
                 if render:
                     t1 = time.perf_counter()
@@ -211,6 +212,6 @@ def run_episode(
         perturbation=perturbation,
         steps=log.marks,
         step_states=np.asarray(log.states, np.float32).reshape(-1, 14),
-        qpos=np.asarray(qpos).reshape(len(states), world.m.nq),
+        poses=poses,
         record_every=record_every,
     )

@@ -7,7 +7,7 @@ gripper's keypoint), the step after it (an attribute of the grasped object), the
 twist, put-down, tilt: a spatial relation), the last step (how many objects are in view) and the last frame
 (boxes). At most one question per frame (lerobot's validator allows one per frame and camera).
 
-Boxes come from the front camera's segmentation render at the frame's simulator positions
+Boxes come from the front camera's segmentation render from the poses the frame was rendered from
 (`SceneGeometry.segment`, occlusion included), in pixel coordinates of the stored frames; an object is
 detected when at least `MIN_PIXELS` of it are in view and its box holds its projected centre. Keypoints
 project the grip sites (`SceneGeometry.grip_poses` of the recorded states).
@@ -145,12 +145,12 @@ class Grounder:
 
     def centres(self, frame: int) -> dict[str, list[float]]:
         """World position of each thing's centre at a frame."""
-        pos = self.geometry.body_positions(self.ep.qpos[frame], [t.body for t in self.things])
+        pos = self.ep.poses[frame].body_xpos[[t.body for t in self.things]]
         return {t.label: [round(float(x), 6) for x in p] for t, p in zip(self.things, pos, strict=True)}
 
     def detections(self, frame: int) -> list[dict]:
         """The things in view at a frame, with their boxes (lerobot's bbox detections)."""
-        seg = self.geometry.segment(self.ep.qpos[frame])
+        seg = self.geometry.segment(self.ep.poses[frame])
         centres = self.centres(frame)
         out = []
         for t in self.things:
@@ -236,7 +236,7 @@ class Grounder:
         if kind == "spatial":
             answer = self.relation(frame, step)
             return f"Where is the {held} relative to the {answer['object']}?", answer
-        seg = self.geometry.segment(self.ep.qpos[frame])
+        seg = self.geometry.segment(self.ep.poses[frame])
         n = sum(int(np.isin(seg, t.geoms).sum() >= MIN_PIXELS) for t in self.things)
         return "How many objects are in view?", {"label": "object", "count": n}
 
@@ -246,7 +246,7 @@ def vqa_rows(world, ep, steps: list[tuple[int, Step]], fps: int) -> tuple[list[d
 
     Args:
         world: The world the episode ran in.
-        ep: The successful `Episode` (with `qpos` recorded at every frame).
+        ep: The successful `Episode` (with the `poses` of every frame).
         steps: Its steps with their first frames (`Episode.step_frames`).
         fps: The dataset's frame rate.
 

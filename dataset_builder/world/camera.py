@@ -5,8 +5,9 @@ the captioner (where the gripper closed, so where the held object stood in the s
 two facts about the fixed scene: where each arm's grip site is for a 14-d state, and where a world point
 lands in a `camera_size` frame of the front camera. `SceneGeometry` answers both from the compiled model,
 with MuJoCo's own kinematics (`mj_kinematics`) on a scratch state, so it cannot drift from what the
-simulator renders. Given a full simulator position vector it also renders which geom every pixel shows
-(`segment`, occlusion included), the source of bounding boxes (`mask_box`).
+simulator renders. Given the poses the simulator rendered a frame from (`Poses`) it also renders which
+geom every pixel of that frame shows (`segment`, occlusion included), the source of bounding boxes
+(`mask_box`).
 
 Pixel convention: (u, v) with u to the right and v down, (0, 0) the top-left corner of the top-left pixel,
 so pixel (i, j) of an image array covers u in [j, j + 1) and v in [i, i + 1).
@@ -15,6 +16,7 @@ so pixel (i, j) of an image array covers u in [j, j + 1) and v in [i, i + 1).
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -26,6 +28,29 @@ from dataset_builder.world.scene import FRONT_CAMERA
 STATE_ARMS = (Agent.LEFT, Agent.RIGHT)
 ARM_DOF = 6
 STATE_PER_ARM = ARM_DOF + 1
+
+
+@dataclass(frozen=True)
+class Poses:
+    """Where everything was when a frame was rendered: what the camera drew it from.
+
+    After `mj_step` the simulator's geom and body poses are those of the last substep's start, not of its
+    final `qpos`, and a frame is rendered from them; so these are kept, not recomputed from `qpos`.
+
+    Attributes:
+        geom_xpos: (ngeom, 3) geom positions.
+        geom_xmat: (ngeom, 9) geom rotations.
+        body_xpos: (nbody, 3) body positions.
+    """
+
+    geom_xpos: np.ndarray
+    geom_xmat: np.ndarray
+    body_xpos: np.ndarray
+
+    @classmethod
+    def of(cls, d: mujoco.MjData) -> Poses:
+        """A copy of the poses in `d` now."""
+        return cls(d.geom_xpos.copy(), d.geom_xmat.copy(), d.xpos.copy())
 
 
 class SceneGeometry:
@@ -94,19 +119,8 @@ class SceneGeometry:
         v = half - self.focal * local[..., 1] / safe  # camera y is up, image v is down
         return np.stack([u, v], axis=-1), depth
 
-    def set_positions(self, qpos: np.ndarray) -> None:
-        """Puts the scratch state at simulator positions `qpos` (`MjData.qpos`) and updates its kinematics."""
-        self.d.qpos[:] = qpos
-        mujoco.mj_kinematics(self.m, self.d)
-        mujoco.mj_camlight(self.m, self.d)
-
-    def body_positions(self, qpos: np.ndarray, bodies: np.ndarray) -> np.ndarray:
-        """(n, 3) world positions of body ids `bodies` at simulator positions `qpos`."""
-        self.set_positions(qpos)
-        return self.d.xpos[np.asarray(bodies, dtype=int)].copy()
-
-    def segment(self, qpos: np.ndarray) -> np.ndarray:
-        """(H, W) id of the geom each pixel of the front camera's frame shows at `qpos`; -1 where none.
+    def segment(self, poses: Poses) -> np.ndarray:
+        """(H, W) id of the geom each pixel of a frame rendered from `poses` shows; -1 where none.
 
         The same camera, size and visible geom groups as `World.render` (without multisampling, which would
         blend ids at the edges), so a mask is exactly the object's pixels in the stored frame.
@@ -118,7 +132,8 @@ class SceneGeometry:
             self._renderer = mujoco.Renderer(self.m, self.camera_size, self.camera_size)
             self._renderer.enable_segmentation_rendering()
             self._options = camera_options()
-        self.set_positions(qpos)
+        self.d.geom_xpos[:] = poses.geom_xpos
+        self.d.geom_xmat[:] = poses.geom_xmat
         self._renderer.update_scene(self.d, camera=FRONT_CAMERA, scene_option=self._options)
         seg = self._renderer.render()
         return np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
