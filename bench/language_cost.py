@@ -36,6 +36,7 @@ from dataset_builder.language import generate  # noqa: E402
 from dataset_builder.language_rows import append_language, episode_language, write_language_rows  # noqa: E402
 from dataset_builder.record import CONTROL_HZ, RecordConfig, open_dataset, quiet_ffmpeg, write_episode  # noqa: E402
 from dataset_builder.tasks import TASKS  # noqa: E402
+from dataset_builder.world.camera import Poses  # noqa: E402
 
 RATE = 2697  # episodes/hour measured at scale with 2 workers before step language (README, Benchmarks)
 
@@ -81,8 +82,11 @@ def main() -> None:
     }
     pool = WorldPool()
     tasks = list(TASKS)
-    for task in tasks:
-        pool.get(task).geometry  # noqa: B018  (worlds and renderers made outside the timing)
+    for (
+        task
+    ) in tasks:  # worlds and renderers (a GL context each, ~1 s once per world) made outside the timing
+        world = pool.get(task)
+        world.render(), world.geometry.segment(Poses.of(world.d))
     cpu = {a: [] for a in arms}
     alone = []
     for k in range(args.episodes):

@@ -6,6 +6,9 @@ r"""Describe one episode in one sentence, with a per-word confidence from the st
     # or from files: two images (PNG/JPEG) and a (T, 14) joint trace (.npy, .csv or .json)
     python -m robodesc.describe --checkpoint=... --start_image=a.png --end_image=b.png --joints=trace.npy
 
+    # or step by step: the episode's recorded subtask rows with their start times (no model)
+    python -m robodesc.describe --steps=true --dataset.root=data/robodesc_test --episode=3
+
 The sentence is decoded by beam search (width 5 by default); then the network runs ``n_passes`` times with
 only dropout active, teacher-forced on that sentence (thesis §4.6), and each word's confidence is the mean
 probability the passes give it (± their standard deviation).
@@ -38,7 +41,7 @@ class DescribeConfig:
     """Configuration of ``python -m robodesc.describe``.
 
     Attributes:
-        checkpoint: Checkpoint folder, training ``output_dir`` or Hub model id.
+        checkpoint: Checkpoint folder, training ``output_dir`` or Hub model id (not needed with ``steps``).
         dataset: Dataset holding the episode (``--dataset.root``); unset when describing files.
         episode: Episode index within the dataset.
         start_image: First frame (image file), instead of a dataset episode.
@@ -50,10 +53,11 @@ class DescribeConfig:
         seed: Seed of the stochastic passes.
         num_threads: torch CPU threads.
         device: "cpu" or "cuda".
+        steps: Print the episode's recorded subtask rows with their times instead of a sentence.
     """
 
-    # Checkpoint folder, training output_dir or Hub model id
-    checkpoint: str
+    # Checkpoint folder, training output_dir or Hub model id (not needed with --steps)
+    checkpoint: str | None = None
     # Dataset holding the episode
     dataset: DatasetConfig | None = None
     # Episode index in the dataset
@@ -76,8 +80,14 @@ class DescribeConfig:
     num_threads: int = 1
     # cpu | cuda
     device: str = "cpu"
+    # Print the episode's recorded subtask rows with their start times (no model)
+    steps: bool = False
 
     def __post_init__(self) -> None:
+        if self.steps and self.dataset is None:
+            raise ValueError("--steps describes a dataset episode: give --dataset.root=DIR --episode=N.")
+        if not self.steps and self.checkpoint is None:
+            raise ValueError("Give --checkpoint=DIR (or --steps=true for the recorded steps).")
         from_files = any(x is not None for x in (self.start_image, self.end_image, self.joints))
         if from_files == (self.dataset is not None):
             raise ValueError(
@@ -219,16 +229,35 @@ def describe(cfg: DescribeConfig) -> Description:
     )
 
 
+def describe_steps(cfg: DescribeConfig) -> str:
+    """The episode's canonical sentence, then one ``start time  subtask`` line per recorded step.
+
+    Raises:
+        DatasetFormatError: If the dataset is missing or lacks features.
+        ValueError: If it has no such episode, or the episode no subtask rows.
+    """
+    index = EpisodeIndex.load(cfg.dataset)
+    if cfg.episode not in index.episode_ids:
+        raise ValueError(f"Dataset {cfg.dataset.name} has no episode {cfg.episode} (it has {len(index)}).")
+    i = index.episode_ids.index(cfg.episode)
+    rows = index.subtasks(i)
+    if not rows:
+        raise ValueError(
+            f"Episode {cfg.episode} of {cfg.dataset.name} has no subtask rows (recorded without them)."
+        )
+    return "\n".join([index.tasks[i], "", *(f"{t:7.2f} s  {text}" for t, text in rows)]) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.describe --help``): prints the sentence and confidences."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     cfg = draccus.parse(DescribeConfig, args=argv)
     try:
-        result = describe(cfg)
+        text = describe_steps(cfg) if cfg.steps else describe(cfg).format()
     except (CheckpointError, ValueError, FileNotFoundError) as e:
         logger.error("%s", e)
         return 2
-    sys.stdout.write(result.format())
+    sys.stdout.write(text)
     return 0
 
 

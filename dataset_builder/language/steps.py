@@ -123,6 +123,15 @@ TASK_STEPS: dict[Task, tuple[tuple[StepKind, Role], ...]] = {
 }
 """Each task's steps in the order its expert takes them, with the role of the robot taking each."""
 
+
+def task_steps(task: Task | str, main: Agent | str) -> list[Step]:
+    """The steps of `task`'s expert when `main` is its agent (the giver of an Exchange, the twister)."""
+    main = Agent(main).value
+    return [
+        Step(kind, main if role in (Role.AGENT, Role.GIVER) else other_agent(main))
+        for kind, role in TASK_STEPS[Task(task)]
+    ]
+
 _THING = "the {color} {object}"  # Pick and Exchange name the object with its colour
 _POURED = "the {color1} {object1}"
 _UP = ("the {subject} moves its gripper up and away.", "the {subject} raises its empty gripper.")

@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
-from dataset_builder.features import CAPTIONS, OBS_IMAGE, OBS_STATE, TAGS
+from dataset_builder.features import CAPTIONS, LANGUAGE_PERSISTENT, OBS_IMAGE, OBS_STATE, TAGS
 
 logger = logging.getLogger(__name__)
 
@@ -246,6 +246,17 @@ class EpisodeIndex:
         """(T, 14) float32 joint trace of episode position ``i`` (no video decoding)."""
         s = int(self._starts[i])
         return self._states[s : s + self.length(i)]
+
+    def subtasks(self, i: int) -> list[tuple[float, str]]:
+        """The recorded subtask rows of episode position ``i``: (start time in s, sentence), in order.
+
+        Empty for a dataset recorded without them (or without lerobot's language columns).
+        """
+        table = self._ds.hf_dataset.data
+        if LANGUAGE_PERSISTENT not in table.column_names:
+            return []
+        rows = table.column(LANGUAGE_PERSISTENT)[int(self._starts[i])].as_py() or []
+        return sorted((float(r["timestamp"]), r["content"]) for r in rows if r["style"] == "subtask")
 
     def captions(self, i: int) -> list[str]:
         """Canonical sentence followed by the paraphrases: the references of episode position ``i``."""

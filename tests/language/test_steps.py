@@ -20,6 +20,7 @@ from dataset_builder.language.steps import (
     read_steps,
     render_steps,
     step_kind,
+    task_steps,
 )
 from dataset_builder.language.tagsets import other_agent
 
@@ -136,3 +137,9 @@ def test_step_log_dates_steps_to_the_action_that_follows():
         (2, StepKind.GRASP),
     ]
     assert log.states == [0, 1, 1]
+
+
+@pytest.mark.parametrize("task", TASKS, ids=lambda t: t.value)
+def test_task_steps_puts_each_robot_in_its_role(task):
+    for tags in _tag_sets(task, 4):
+        assert task_steps(task, tags.get("agent") or tags["agent1"]) == _steps(tags)
