@@ -58,6 +58,21 @@ def test_sharding_does_not_change_the_data(recorded, tmp_path):
         np.testing.assert_array_equal(x["states"], y["states"])
         np.testing.assert_array_equal(x["actions"], y["actions"])
     assert record_sharded(sharded) == merged  # complete: a rerun does nothing
+    # The language rows survive the merge (each shard's language file is carried over by seed).
+    from dataset_builder.language_check import episode_rows
+
+    rows_one, rows_many = episode_rows(root), episode_rows(merged)
+    assert sorted(rows_one) == sorted(rows_many) == [0, 1, 2]
+    for e in rows_one:
+        assert rows_one[e]["persistent"] == rows_many[e]["persistent"]
+        assert rows_one[e]["events"] == rows_many[e]["events"]
+    assert {r["style"] for r in rows_many[1]["persistent"]} == {
+        "task_aug",
+        "plan",
+        "subtask",
+        "memory",
+        "motion",
+    }
     # One data file and one video file per shard (never the growing files rewritten at every shard),
     # and the merged dataset passes the validator end to end.
     from dataset_builder.validate import validate

@@ -25,6 +25,14 @@ from dataset_builder.language.steps import (
 from dataset_builder.language.tagsets import other_agent
 
 TASKS = list(Task)
+PICK = {
+    "task": "pick",
+    "action": "pick",
+    "agent": "left robot",
+    "color": "red",
+    "object": "mug",
+    "direction": "front",
+}
 
 
 def _steps(tags: dict) -> list[Step]:
@@ -81,14 +89,7 @@ def test_no_task_reads_as_another():
 
 
 def test_a_wrong_order_or_a_conflict_is_not_read_as_the_tags():
-    tags = {
-        "task": "pick",
-        "action": "pick",
-        "agent": "left robot",
-        "color": "red",
-        "object": "mug",
-        "direction": "front",
-    }
+    tags = PICK
     sentences = render_steps(tags, _steps(tags), seed=0).subtasks
     assert read_steps(sentences[::-1])[0] == {"task": MISSING, "action": MISSING}
     other = {**tags, "agent": "right robot"}
@@ -107,14 +108,7 @@ def test_twist_holder_must_be_the_other_robot():
 
 
 def test_memory_keeps_outcomes_and_the_plan_numbers_the_steps():
-    tags = {
-        "task": "pick",
-        "action": "pick",
-        "agent": "left robot",
-        "color": "red",
-        "object": "mug",
-        "direction": "front",
-    }
+    tags = PICK
     s = render_steps(tags, _steps(tags), seed=0)
     assert s.memory(1) == s.done[0]  # nothing changed yet: the last step
     assert s.memory(4) == " ".join(s.done[2:4])  # grasped, lifted; the reach and descent are dropped
