@@ -132,7 +132,8 @@ def check_language(
     Args:
         root: The dataset.
         tags_of: Episode -> its (validated) tags.
-        seed_of: Episode -> its seed (the key of its line in the recorder's language file).
+        seed_of: Episode -> its seed (the key of its line in the recorder's language file); an episode
+            left out (its seed is another's too, reported already) has its boxes left unchecked.
         size: The camera frames' side (pixels).
         add: Called with (episode, problem) for each problem found (-1: the dataset).
     """
@@ -149,5 +150,6 @@ def check_language(
     for e, ep in sorted(rows.items()):
         if e in tags_of:
             check_steps(e, ep, tags_of[e], add)
-        line = lines.get(seed_of.get(e, -1))
-        check_boxes(e, ep, line.get("centres") if line else None, size, add)
+        if e in seed_of:
+            line = lines.get(seed_of[e])
+            check_boxes(e, ep, line.get("centres") if line else None, size, add)

@@ -103,6 +103,7 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
     for i, e in enumerate(ep_col):
         firsts.setdefault(e, i)
     seeds: dict[int, int] = {}
+    seed_of: dict[int, int] = {}  # episode -> its seed, where no other episode has it
     tags_of: dict[int, dict] = {}
     task_of = {int(i): str(t) for t, i in zip(ds.meta.tasks.index, ds.meta.tasks["task_index"], strict=True)}
     for e in range(ds.meta.total_episodes):
@@ -135,6 +136,9 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
         seed = int(table.column(F.SEED)[row].as_py())
         if seed in seeds:
             rep.add(e, f"seed {seed} already used by episode {seeds[seed]}")
+            seed_of.pop(seeds[seed], None)
+        else:
+            seed_of[e] = seed
         seeds[seed] = e
         tags_of[e] = tags
         if decode_video:
@@ -145,7 +149,6 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
                         rep.add(e, f"frame {idx} decodes to shape {tuple(img.shape)}")
                 except Exception as err:  # noqa: BLE001 - any decoder failure is a problem to report
                     rep.add(e, f"video frame {idx} does not decode: {type(err).__name__}: {err}")
-    seed_of = {e: s for s, e in seeds.items()}
     check_language(root, tags_of, seed_of, int(feats[F.OBS_IMAGE]["shape"][0]), rep.add)
     return rep
 

@@ -164,8 +164,8 @@ def test_failure_is_detected_from_the_simulator(world, monkeypatch):
     from policies_free_scripts import pick as pick_expert
     from policies_free_scripts.common import Motion
 
-    def lazy(world, spec):
-        mo = Motion(world)
+    def lazy(world, spec, steps=None):
+        mo = Motion(world, steps)
         yield from mo.hold(20)
 
     monkeypatch.setattr(pick_expert, "expert", lazy)
@@ -268,8 +268,8 @@ def test_an_episode_through_a_simulator_blow_up_is_a_failure(world, monkeypatch)
 
     real = pick_expert.expert
 
-    def blows_up(world, spec):
-        for t, action in enumerate(real(world, spec)):
+    def blows_up(world, spec, steps=None):
+        for t, action in enumerate(real(world, spec, steps)):
             if t == 5:
                 world.d.qacc_warmstart[:] = np.nan  # what an unstable contact leaves behind
                 world.d.qvel[0] = np.inf
