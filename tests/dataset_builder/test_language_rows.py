@@ -192,3 +192,23 @@ def test_validate_names_bad_boxes_steps_and_vqa(recorded, tmp_path):
     assert "not at the first frame" in text and "are not frames of the episode" in text
     assert "StagingValidator" in text and "does not match any known shape" in text
     assert "no recorded centre" in text
+
+
+def test_the_card_lists_the_styles_and_shows_a_frame_with_its_boxes(recorded):
+    import numpy as np
+    from PIL import Image
+
+    from cards.language_summary import EXAMPLE, SCALE, language_rows, style_counts
+
+    _, root, _ = recorded
+    text = (root / "README.md").read_text()
+    counts = style_counts(language_rows(root))
+    assert list(counts) == ["task_aug", "plan", "subtask", "memory", "motion", "vqa"]
+    assert counts["task_aug"] == {"rows": 12, "episodes": 3} and counts["plan"] == {"rows": 3, "episodes": 3}
+    for style, n in counts.items():
+        assert f"| `{style}` | {n['rows']} | {n['episodes']} |" in text
+    assert f"]({EXAMPLE})" in text
+    image = np.asarray(Image.open(root / EXAMPLE).convert("RGB"))
+    assert image.shape == (128 * SCALE, 128 * SCALE, 3)
+    yellow = (image[..., 0] > 200) & (image[..., 1] > 200) & (image[..., 2] < 80)
+    assert yellow.sum() > 100  # the boxes are drawn
