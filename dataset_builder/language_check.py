@@ -8,7 +8,7 @@ Used by `dataset_builder.validate`. Per episode:
   its JSON shapes, one question per frame and camera, memory at subtask boundaries, a plan);
 - steps: subtask timestamps strictly increasing, the first on the first frame, all on frames of the
   episode; the plan lists the subtasks; the subtask sentences read back to the episode's tags through
-  the inverse template engine (`steps.read_steps`);
+  the inverse template engine (`step_sentences.read_steps`);
 - boxes: every bbox inside the frame and holding its object's projected centre (the centre the recorder
   kept in `meta/robodesc_language.jsonl`, projected again here through the front camera).
 """
@@ -24,7 +24,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from dataset_builder import features as F
-from dataset_builder.language.steps import plan_text, read_steps
+from dataset_builder.language.step_sentences import plan_text, read_steps
 from dataset_builder.language_rows import read_language
 
 Report = Callable[[int, str], None]

@@ -30,7 +30,7 @@ import pyarrow.parquet as pq
 
 from dataset_builder import features as F
 from dataset_builder.grounding import frame_time, vqa_rows
-from dataset_builder.language.steps import plan_text, render_steps
+from dataset_builder.language.step_sentences import plan_text, render_steps
 
 SIDECAR = "robodesc_language.jsonl"
 MOVE_MIN = 0.02  # m: smaller grip-site displacements along an axis are not named in motion rows

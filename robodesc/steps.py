@@ -4,10 +4,10 @@ r"""Train and evaluate the step segmenter: an episode's subtask sequence and tim
         --output_dir=outputs/steps
     python -m robodesc.steps evaluate --checkpoint=outputs/steps --dataset.root=data/robodesc_test
 
-The targets are the datasets' own `subtask` rows (`dataset_builder.language_rows`), read back into steps
-through the inverse template engine (`language.steps.read_steps`); the model sees only the (T, 14) joint
-trace. Training keeps the checkpoint that does best on the validation split (exact sequences first, then
-boundary error); evaluation reports, on the dataset it is given:
+The targets are the datasets' own `subtask` rows (`dataset_builder.language_rows`), read back into
+steps through the inverse template engine (`language.step_sentences.read_steps`); the model sees only
+the (T, 14) joint trace. Training keeps the checkpoint that does best on the validation split (exact
+sequences first, then boundary error); evaluation reports, on the dataset it is given:
 
 - exact-sequence accuracy: the share of episodes whose decoded steps (kind and robot, in order) are the
   recorded ones;
@@ -31,7 +31,7 @@ from draccus.utils import ParsingError
 from torch.nn.utils.rnn import pad_sequence
 from tqdm import tqdm
 
-from dataset_builder.language.steps import read_steps
+from dataset_builder.language.step_sentences import read_steps
 from robodesc.data import DatasetConfig, EpisodeIndex
 from robodesc.data.episodes import DatasetFormatError
 from robodesc.models.steps import StepsConfig, StepSegmenter, Template

@@ -1,4 +1,4 @@
-"""Step sentences: every structure of every step reads back to its step and to the episode's tags."""
+"""Steps and their sentences: every structure of every step reads back to its step and to the tags."""
 
 from __future__ import annotations
 
@@ -9,19 +9,14 @@ import re
 import pytest
 
 from dataset_builder.language import MISSING, Task, all_tag_sets, sample_tags
-from dataset_builder.language.steps import (
+from dataset_builder.language.step_sentences import (
     STEP_STRUCTURES,
-    TASK_STEPS,
-    Role,
-    Step,
-    StepKind,
-    StepLog,
     plan_text,
     read_steps,
     render_steps,
     step_kind,
-    task_steps,
 )
+from dataset_builder.language.steps import TASK_STEPS, Role, Step, StepKind, StepLog, task_steps
 from dataset_builder.language.tagsets import other_agent
 
 TASKS = list(Task)
