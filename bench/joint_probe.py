@@ -1,20 +1,18 @@
-"""What the joint trace alone tells: a linear probe per (task, tag) on the standardised trace.
+"""What the joint trace alone tells: a linear probe per (task, tag) on four readings of the trace.
 
     python bench/joint_probe.py --train TRAIN_ROOT --test TEST_ROOT [--steps 64] [--gru]
 
-For each (task, tag) pair below, a softmax regression on the whole trace (resampled to `--steps`, then
-standardised per (step, joint) with the statistics of the task's training episodes, as the captioner's
-per-task probe reads it, ``--model.tag_task_probe``) is fitted on the training episodes and scored on the
-test episodes; once more on the trace standardised with the statistics of all training episodes (every
-task: what the captioner's joint encoder reads), on the raw trace, and on the grasp-width features alone
-(each gripper's most-closed value on `--grasp-bins` bins, ``--model.tag_grasp_bins``). Prints one line per
-pair with the four test accuracies. This is where the README's probe numbers come from.
+For each (task, tag) pair below, a softmax regression is fitted on the training episodes and scored on the
+test episodes, once per reading of the trace (resampled to `--steps`): standardised per (step, joint) with
+the statistics of the task's own training episodes (`task_std`), with those of all training episodes (what
+the captioner's joint encoder and trace probes read, ``robodesc.models.normalize``: `all_tasks_std`), the
+raw trace (`raw`), and each gripper's most-closed value on `--grasp-bins` bins (the grasp-width features of
+``robodesc.models.captioner.trace_probe``: `grasp`). Prints one line per pair with the four test accuracies.
 
 With `--gru`, two small recurrent readers of the standardised trace are trained per pair as the
 captioner's joint encoder is (ReLU(Linear) -> GRU of width 256, minibatches of 6 for 1,200 Adam steps at
-1e-3, about as many samples of one task as the captioner sees in 1,800 steps): one classifies from the
-GRU's last state (what the thesis decoder starts from), one from the max over time of its outputs
-(``--model.joint_max_pool``). Slow: ~80 s per reader and pair.
+1e-3): one classifies from the GRU's last state (what the thesis decoder starts from), one from the max over
+time of its outputs (``--model.joint_max_pool``). Slow: ~80 s per reader and pair.
 """
 
 from __future__ import annotations
@@ -52,8 +50,8 @@ def main() -> None:
     import torch.nn.functional as F  # noqa: N812
 
     from robodesc.data.episodes import DatasetConfig, EpisodeIndex, resample_joints
+    from robodesc.models.captioner.trace_probe import GRASP_RANGE, grasp_bins
     from robodesc.models.normalize import JointNormalizer
-    from robodesc.models.tag_head import GRASP_RANGE, grasp_bins
 
     torch.manual_seed(0)
     indexes = {
@@ -67,7 +65,7 @@ def main() -> None:
         traces = torch.stack([resample_joints(index.joints(i), args.steps) for i, _ in rows])
         return traces, [t[key] for _, t in rows]
 
-    # the captioner's grasp-width features (--model.tag_grasp_bins): each gripper's most-closed value on bins
+    # the trace probes' grasp-width features: each gripper's most-closed value on bins
     centers = torch.linspace(*GRASP_RANGE, args.grasp_bins)
     grasp = lambda x: grasp_bins(x, centers)  # noqa: E731
     train_index = indexes["train"]
@@ -84,7 +82,7 @@ def main() -> None:
         norm.fit(x_tr)
         accs = {}
         features = (
-            ("standardised", norm),
+            ("task_std", norm),
             ("all_tasks_std", overall),
             ("raw", lambda x: x),
             ("grasp", grasp),
@@ -106,7 +104,7 @@ def main() -> None:
         extra = "".join(f" {k}={v:.3f}" for k, v in accs.items() if k.startswith("gru_"))
         print(
             f"{task:5s} {key:10s} classes={len(classes):2d} train={len(y_tr):4d} test={len(y_te):3d} "
-            f"standardised={accs['standardised']:.3f} all_tasks_std={accs['all_tasks_std']:.3f} "
+            f"task_std={accs['task_std']:.3f} all_tasks_std={accs['all_tasks_std']:.3f} "
             f"raw={accs['raw']:.3f} grasp={accs['grasp']:.3f}{extra}",
             flush=True,
         )

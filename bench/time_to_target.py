@@ -46,8 +46,9 @@ def main() -> None:
     import torch
 
     from robodesc.data import DatasetConfig
-    from robodesc.evaluate import eval_dataset, load_checkpoint, predict
+    from robodesc.evaluate import eval_dataset, load_checkpoint
     from robodesc.metrics import compute_tag_metrics
+    from robodesc.predict import predict
 
     torch.set_num_threads(args.threads)
     start_file = args.run_dir / TRAIN_CONFIG_FILE
@@ -62,9 +63,8 @@ def main() -> None:
             dataset = eval_dataset(model, train_config, DatasetConfig(root=args.test), None, False)
         predictions = predict(model, dataset, args.strategy, 32, None, False)
         score = compute_tag_metrics(predictions, [dataset.index.tags[i] for i, _ in dataset.samples])["all"]
-        # saved with the weights, and never rewritten after (robodesc.refit_probe rewrites the weights)
-        saved = folder / TRAINING_STATE_DIR / TRAINING_STEP_FILE
-        elapsed = (saved if saved.is_file() else folder / WEIGHTS_FILE).stat().st_mtime - t_start
+        # written with the weights at each save, and never rewritten after
+        elapsed = (folder / TRAINING_STATE_DIR / TRAINING_STEP_FILE).stat().st_mtime - t_start
         print(f"step {step:6d}  train time {elapsed:7.0f} s  all {score:6.2f}%", flush=True)
         if reached is None and score >= args.target:
             reached = elapsed

@@ -2,11 +2,11 @@
 
     python bench/trace_probe.py --train TRAIN_ROOT --test TEST_ROOT [--steps 64] [--threads 1]
 
-Fits ``robodesc.models.trace_probe.TraceProbe`` on the training episodes exactly as ``robodesc.train``
-does before training (the trace resampled to ``--steps``), then scores each (task, key) probe on the test
-episodes under their true action. Prints one line per fitted pair (the 5-fold cross-validated accuracy
-on train, the test accuracy, and whether it answers at the default threshold) and, last,
-``fit_s=<seconds>``. This is where the README's trace-probe numbers come from.
+Fits ``robodesc.models.captioner.trace_probe.TraceProbe`` on the training episodes exactly as
+``robodesc.train`` does before training (the trace resampled to ``--steps``), then scores each (task, key)
+probe on the test episodes under their true action. Prints one line per fitted pair (the 5-fold
+cross-validated accuracy on train, the test accuracy, and whether it answers at the default threshold)
+and, last, ``fit_s=<seconds>``. This is where the README's trace-probe numbers come from.
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ def main() -> None:
 
     from robodesc.data.episodes import DatasetConfig, EpisodeIndex, resample_joints
     from robodesc.models.captioner import CaptionerConfig
-    from robodesc.models.tag_head import IGNORE_TAG, encode_tag_targets, tag_classes_of
-    from robodesc.models.trace_probe import TraceProbe
+    from robodesc.models.captioner.tags import IGNORE_TAG, encode_tag_targets, tag_classes_of
+    from robodesc.models.captioner.trace_probe import TraceProbe
 
     torch.set_num_threads(args.threads)
 

@@ -19,8 +19,7 @@ import sys
 from importlib import resources
 from pathlib import Path
 
-from robodesc.evaluate import CAPTION_METRIC_NAMES
-from robodesc.metrics import TAG_METRIC_NAMES
+from robodesc.metrics import METRIC_NAMES, TAG_METRIC_NAMES
 
 LICENSE = "apache-2.0"
 # Where the card expects the figures, relative to the card (the Hub push uploads them there).
@@ -33,9 +32,8 @@ ARCHITECTURES = {
         "from the joint GRU's last state; teacher forcing, beam search. Our additions, each a config field "
         "below (all off in the thesis preset): a linear summary and the max-pool of the joint trace "
         "(`trace_summary`, `joint_max_pool`); auxiliary tag heads the decoder attends to (`tag_head`), whose "
-        "answers a per-word gate adds to the word logits (`tag_copy`), whose trace probe has a loss of "
-        "its own (`tag_probe_loss`) and which, optionally, read how far each gripper closed, on bins, to "
-        "name what it held (`tag_grasp_bins`); all image regions of a training example zeroed at random "
+        "answers a per-word gate adds to the word logits (`tag_copy`) and whose trace probe has a loss of "
+        "its own (`tag_probe_loss`); all image regions of a training example zeroed at random "
         "(`image_dropout`); fitted trace probes (`trace_probe`): one softmax regression per task and tag key "
         "on the standardised trace and the grasp widths, fitted on the training episodes before training, "
         "which decide at decoding the keys they read at >= `trace_probe_min_accuracy` cross-validated "
@@ -102,7 +100,7 @@ def card_fields(checkpoint: Path, results: dict, repo_id: str | None = None) -> 
         "beam_size": results.get("beam_size"),
         "decided_by": decided_by(results),
         "tag_metrics": {TAG_METRIC_NAMES[k]: results.get(k) for k in TAG_METRIC_NAMES},
-        "caption_metrics": {v: results[k] for k, v in CAPTION_METRIC_NAMES.items() if k in results},
+        "caption_metrics": {v: results[k] for k, v in METRIC_NAMES.items() if k in results},
         "figures": figures,
         "license": LICENSE,
     }
@@ -110,14 +108,11 @@ def card_fields(checkpoint: Path, results: dict, repo_id: str | None = None) -> 
 
 def decided_by(results: dict) -> str:
     """Which tag keys something other than the decoder decided in this evaluation, in words ("" if none)."""
-    parts = []
-    probe = results.get("trace_probe") or {}
+    probe = (results.get("decoding") or {}).get("trace_probe") or {}
     pairs = [f"{a}'s {key} ({100 * acc:.1f}%)" for a, keys in probe.items() for key, acc in keys.items()]
-    if pairs:
-        parts.append("the fitted trace probes decided " + ", ".join(pairs) + " (cross-validated accuracy)")
-    if results.get("heads_decide"):
-        parts.append("the tag heads decided " + ", ".join(results["heads_decide"]))
-    return "; ".join(parts)
+    if not pairs:
+        return ""
+    return "the fitted trace probes decided " + ", ".join(pairs) + " (cross-validated accuracy)"
 
 
 def eval_results(results: dict, dataset_name: str) -> list:
@@ -139,7 +134,7 @@ def eval_results(results: dict, dataset_name: str) -> list:
                     metric_type=f"tag_{key}", metric_name=f"{label} (%)", metric_value=results[key], **common
                 )
             )
-    for key, label in CAPTION_METRIC_NAMES.items():
+    for key, label in METRIC_NAMES.items():
         if key in results:
             out.append(EvalResult(metric_type=key, metric_name=label, metric_value=results[key], **common))
     return out

@@ -24,7 +24,7 @@ from robodesc.data import Vocabulary
 from robodesc.models import RobodescModel
 
 if TYPE_CHECKING:
-    from robodesc.train import TrainConfig
+    from robodesc.train_config import TrainConfig
 
 logger = logging.getLogger(__name__)
 

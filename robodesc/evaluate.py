@@ -28,39 +28,18 @@ from pathlib import Path
 
 import draccus
 import torch
-from torch.utils.data import DataLoader
-from tqdm import tqdm
 
 from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE
-from robodesc.data import (
-    BATCH_EPISODE,
-    CaptionDataset,
-    DataNeeds,
-    DatasetConfig,
-    EpisodeIndex,
-    collate,
-    to_device,
-)
+from robodesc.data import CaptionDataset, DataNeeds, DatasetConfig, EpisodeIndex
 from robodesc.data.episodes import JointSampling
 from robodesc.data.vocab import tokenize
-from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS, TAG_METRIC_NAMES, compute_tag_metrics
-from robodesc.metrics.tags import per_item_correctness, per_task_metrics
+from robodesc.evaluate_report import draw_figures, markdown_tables, write_predictions
+from robodesc.metrics import TAG_METRIC_KEYS, compute_tag_metrics, per_task_metrics, predicted_tag_accuracy
 from robodesc.models import MODELS, RobodescModel
-from robodesc.models.base import CHECKPOINT_FORMAT_KEY
-from robodesc.models.captioner.configuration_captioner import HEADS_DECIDE_KEYS
-from robodesc.models.tag_head import head_accuracy
+from robodesc.models.pretrained import CHECKPOINT_FORMAT_KEY, read_checkpoint_config
+from robodesc.predict import predict, predict_tags
 
 logger = logging.getLogger(__name__)
-
-CAPTION_METRIC_NAMES = {
-    "bleu1": "BLEU-1",
-    "bleu2": "BLEU-2",
-    "bleu3": "BLEU-3",
-    "bleu4": "BLEU-4",
-    "meteor": "METEOR",
-    "rouge_l": "ROUGE-L",
-    "cider": "CIDEr-D",
-}
 
 
 class CheckpointError(ValueError):
@@ -88,11 +67,8 @@ class EvalConfig:
         num_threads: torch CPU threads.
         device: "cpu" or "cuda".
         progress: Show progress bars.
-        heads_decide: Tag keys whose words the decoding takes from the model's tag heads (captioner with
-            tag heads only; e.g. ``[quantity]``); empty: the decoder alone decides every word.
-        trace_probe: Let the checkpoint's fitted trace probes decide the keys they answer for
-            (``CaptionerConfig.trace_probe``); false decodes without them (an ablation: what the
-            decoder and heads say alone).
+        off: Decoding options of the model to switch off (``RobodescModel.decoding_options``, e.g.
+            ``[trace_probe]`` for a captioner with fitted trace probes): an ablation on the same weights.
     """
 
     # Checkpoint folder, training output_dir, or Hub model id
@@ -125,10 +101,8 @@ class EvalConfig:
     device: str = "cpu"
     # Show progress bars
     progress: bool = True
-    # Tag keys whose words decoding takes from the tag heads, e.g. [quantity] (captioner with tag heads)
-    heads_decide: list[str] = field(default_factory=list)
-    # Let the checkpoint's fitted trace probes decide the keys they answer for (false: ablation)
-    trace_probe: bool = True
+    # Decoding options of the model to switch off, e.g. [trace_probe] (an ablation on the same weights)
+    off: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.strategy not in ("beam", "greedy"):
@@ -141,9 +115,6 @@ class EvalConfig:
                 raise ValueError(f"`{name}` must be >= 1 or None. Got {getattr(self, name)!r}.")
         if self.n_examples < 0:
             raise ValueError(f"`n_examples` must be >= 0. Got {self.n_examples!r}.")
-        unknown = set(self.heads_decide) - HEADS_DECIDE_KEYS
-        if unknown:
-            raise ValueError(f"`heads_decide` supports {sorted(HEADS_DECIDE_KEYS)}. Got {sorted(unknown)}.")
         if self.device not in ("cpu", "cuda"):
             raise ValueError(f"`device` must be 'cpu' or 'cuda'. Got {self.device!r}.")
 
@@ -188,7 +159,7 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[RobodescMode
     """
     source = resolve_checkpoint(path)
     try:
-        config = RobodescModel._read_checkpoint_config(source, {})
+        config = read_checkpoint_config(source)
     except (OSError, ValueError) as e:
         raise CheckpointError(f"{path} is not a robodesc checkpoint: {e}") from e
     if not isinstance(config, dict) or CHECKPOINT_FORMAT_KEY not in config:
@@ -238,144 +209,17 @@ def eval_dataset(
     return ds
 
 
-@torch.no_grad()
-def predict(
-    model: RobodescModel,
-    dataset: CaptionDataset,
-    strategy: str = "beam",
-    batch_size: int = 64,
-    beam_size: int | None = None,
-    progress: bool = True,
-) -> list[str]:
-    """Generate one sentence per item of ``dataset`` (in order)."""
-    model.eval()
-    device = next(model.parameters()).device
-    loader = DataLoader(dataset, batch_size=batch_size, collate_fn=collate)
-    out: list[str] = []
-    for batch in tqdm(loader, desc=f"decoding ({strategy})", unit="batch", disable=not progress):
-        out += model.generate(to_device(batch, device), strategy=strategy, beam_size=beam_size)
-    return out
+def caption_scores(dataset: CaptionDataset, predictions: list[str]) -> dict[str, float]:
+    """BLEU-1..4, METEOR, ROUGE-L and CIDEr-D of the predictions against every sentence of each episode."""
+    from robodesc.metrics.caption import CaptionEvaluator
 
-
-@torch.no_grad()
-def predict_head_tags(
-    model: RobodescModel, dataset: CaptionDataset, batch_size: int = 64
-) -> list[dict] | None:
-    """The tag heads' answer per item of ``dataset`` (None for a model without tag heads)."""
-    if not getattr(model.config, "uses_tag_head", False):
-        return None
-    model.eval()
-    device = next(model.parameters()).device
-    predicted: list[dict[str, str]] = []
-    for batch in DataLoader(dataset, batch_size=batch_size, collate_fn=collate):
-        predicted += model.predict_tags(to_device(batch, device))
-    return predicted
-
-
-def tag_head_accuracy(model: RobodescModel, dataset: CaptionDataset, batch_size: int = 64) -> dict | None:
-    """Per tag key, percent of episodes the model's tag heads name right (None without tag heads)."""
-    predicted = predict_head_tags(model, dataset, batch_size)
-    if predicted is None:
-        return None
-    return head_accuracy(predicted, [dataset.index.tags[i] for i, _ in dataset.samples])
-
-
-def example_positions(dataset: CaptionDataset, n: int) -> list[int]:
-    """Up to ``n`` item positions for figures: the first episode of each task, then the next ones."""
-    first_of_task: dict[str, int] = {}
-    for k, (i, _) in enumerate(dataset.samples):
-        first_of_task.setdefault(json.loads(dataset.index.tags[i]).get("task", ""), k)
-    chosen = list(first_of_task.values())[:n]
-    chosen += [k for k in range(len(dataset)) if k not in chosen][: n - len(chosen)]
-    return chosen
-
-
-# ---------------------------------------------------------------------------------------- reporting
-def markdown_tables(results: dict, label: str) -> str:
-    """Tag metrics in the layout of Table 4.2, then the caption metrics (Fig. 4.4's numbers)."""
-
-    def cell(v: float | None, fmt: str) -> str:
-        return "–" if v is None else format(v, fmt)
-
-    tag_head = " | ".join(TAG_METRIC_NAMES[k] for k in TAG_METRIC_KEYS)
-    tag_row = " | ".join(cell(results.get(k), ".2f") for k in TAG_METRIC_KEYS)
-    lines = [
-        f"Tag metrics (%) on {results['dataset']} "
-        f"({results['n_episodes']} episodes, {results['strategy']} decoding)",
-        "",
-        f"| Model | {tag_head} |",
-        "|---" * (len(TAG_METRIC_KEYS) + 1) + "|",
-        f"| {label} | {tag_row} |",
-    ]
-    if all(k in results for k in METRIC_KEYS):
-        cap_head = " | ".join(CAPTION_METRIC_NAMES[k] for k in METRIC_KEYS)
-        cap_row = " | ".join(cell(results[k], ".4f") for k in METRIC_KEYS)
-        lines += [
-            "",
-            "Caption metrics (pycocoevalcap; CIDEr-D on its x10 scale)",
-            "",
-            f"| Model | {cap_head} |",
-            "|---" * (len(METRIC_KEYS) + 1) + "|",
-            f"| {label} | {cap_row} |",
-        ]
-    return "\n".join(lines) + "\n"
-
-
-def model_label(model: RobodescModel) -> str:
-    """Short description of a model for tables, e.g. ``captioner (both, H=256)`` or ``m2t (image, d=128)``."""
-    cfg = model.config
-    width = f"H={cfg.hidden}" if hasattr(cfg, "hidden") else f"d={getattr(cfg, 'd_model', '?')}"
-    parts = [str(getattr(cfg, "modality", "")), width]
-    return f"{cfg.type} ({', '.join(p for p in parts if p)})"
-
-
-def draw_figures(
-    model: RobodescModel, dataset: CaptionDataset, results: dict, cfg: EvalConfig, out: Path
-) -> dict:
-    """Fig. 4.2 (attention), Fig. 4.7 (per-word variance) and Fig. 4.4 (caption metrics) as PNG files."""
-    from robodesc import figures
-
-    out.mkdir(parents=True, exist_ok=True)
-    paths: dict[str, str] = {}
-    if all(k in results for k in METRIC_KEYS):
-        paths["caption_metrics"] = str(figures.caption_metric_bars(results, out / "caption_metrics.png"))
-    positions = example_positions(dataset, cfg.n_examples)
-    if not positions:
-        return paths
-    device = next(model.parameters()).device
-    batch = to_device(collate([dataset[k] for k in positions]), device)
-    gen = model.generate_ids(batch, strategy=cfg.strategy, beam_size=cfg.beam_size, return_attention=True)
-    torch.manual_seed(cfg.seed)
-    sfp = model.stochastic_forward(batch, n_passes=cfg.n_passes, tokens=gen.tokens)
-    examples = []
-    for row, k in enumerate(positions):
-        n = int(sfp.mask[row].sum())
-        words = [model.vocab.word_of(int(t)) for t in gen.tokens[row, :n]]
-        i = dataset.samples[k][0]
-        examples.append(
-            {
-                "episode": dataset.index.episode_ids[i],
-                "words": words,
-                "mean_prob": sfp.mean_prob[row, :n].tolist(),
-                "var_prob": sfp.var_prob[row, :n].tolist(),
-            }
-        )
-        if gen.image_attention is not None:
-            name = f"attention_episode{dataset.index.episode_ids[i]}.png"
-            paths[f"attention_{k}"] = str(
-                figures.attention_figure(
-                    dataset.index.frames(i),
-                    words,
-                    gen.image_attention[row, :n],
-                    model.config.region_grid,
-                    out / name,
-                )
-            )
-    paths["word_variance"] = str(
-        figures.word_variance_figure(examples, cfg.n_passes, out / "word_variance.png")
-    )
-    results["stochastic_forward"] = examples
-    return paths
+    keys = [str(dataset.index.episode_ids[i]) for i, _ in dataset.samples]
+    gts = {key: dataset.index.captions(i) for key, (i, _) in zip(keys, dataset.samples, strict=True)}
+    evaluator = CaptionEvaluator()
+    try:
+        return evaluator(gts, {key: [p] for key, p in zip(keys, predictions, strict=True)})
+    finally:
+        evaluator.close()
 
 
 def evaluate(cfg: EvalConfig) -> dict:
@@ -387,66 +231,45 @@ def evaluate(cfg: EvalConfig) -> dict:
     Raises:
         CheckpointError: If the checkpoint is not a robodesc checkpoint.
         DatasetFormatError: If the dataset is missing or lacks robodesc features.
+        ValueError: If ``cfg.off`` names an option the model does not have.
     """
     torch.set_num_threads(cfg.num_threads)
     model, train_config = load_checkpoint(cfg.checkpoint, cfg.device)
-    if cfg.heads_decide:
-        if not getattr(model.config, "uses_tag_head", False):
-            raise CheckpointError(
-                f"--heads_decide needs a captioner with tag heads; {cfg.checkpoint} has none."
-            )
-        model.config.heads_decide = tuple(cfg.heads_decide)  # decoding only: the weights are unchanged
-    probe = getattr(getattr(model, "model", None), "trace_probe", None)
-    if not cfg.trace_probe and probe is not None:
-        model.model.trace_probe = probe = None  # decoding only: the weights are unchanged
+    off = sorted(model.check_off(cfg.off))
     dataset = eval_dataset(model, train_config, cfg.dataset, cfg.max_episodes, cfg.progress)
-    predictions = predict(model, dataset, cfg.strategy, cfg.batch_size, cfg.beam_size, cfg.progress)
+    predictions = predict(model, dataset, cfg.strategy, cfg.batch_size, cfg.beam_size, cfg.progress, off)
     tags = [dataset.index.tags[i] for i, _ in dataset.samples]
     tag_scores = compute_tag_metrics(predictions, tags)
-    beam = (cfg.beam_size or model.config.beam_size) if cfg.strategy == "beam" else 1
     results: dict = {k: tag_scores[k] for k in TAG_METRIC_KEYS}
     if cfg.caption_metrics:
-        from robodesc.metrics.caption import CaptionEvaluator
-
-        keys = [str(dataset.index.episode_ids[i]) for i, _ in dataset.samples]
-        gts = {key: dataset.index.captions(i) for key, (i, _) in zip(keys, dataset.samples, strict=True)}
-        evaluator = CaptionEvaluator()
-        try:
-            results.update(evaluator(gts, {key: [p] for key, p in zip(keys, predictions, strict=True)}))
-        finally:
-            evaluator.close()
+        results.update(caption_scores(dataset, predictions))
+    answers = predict_tags(model, dataset, cfg.batch_size, off)
     results |= {
         "n_episodes": len(dataset),
         "tag_counts": tag_scores["counts"],
         "per_task": per_task_metrics(predictions, tags),
-        # The tag heads' own answers (models with tag heads only): what the decoder could have said.
-        "tag_head": tag_head_accuracy(model, dataset, cfg.batch_size),
+        # The model's own tag answers (a model with tag heads): what the decoder could have said.
+        "tag_head": None if answers is None else predicted_tag_accuracy(answers, tags),
         "checkpoint": str(cfg.checkpoint),
         "dataset": cfg.dataset.name,
         "strategy": cfg.strategy,
-        "heads_decide": list(cfg.heads_decide),
-        # {action: {key: cross-validated accuracy}} of the trace probes that decided keys (None: none)
-        "trace_probe": None if probe is None else probe.answering(model.config.trace_probe_min_accuracy),
-        "beam_size": beam,
-        "model": model_label(model),
+        "off": off,
+        # What each decoding option that is on decided, e.g. the trace probes that answered
+        "decoding": model.decoding_report(off),
+        "beam_size": (cfg.beam_size or model.config.beam_size) if cfg.strategy == "beam" else 1,
+        "model": model.config.label,
     }
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / "predictions.jsonl", "w", encoding="utf-8") as f:
-        for (i, _), pred, ok in zip(
-            dataset.samples, predictions, per_item_correctness(predictions, tags), strict=True
-        ):
-            row = {
-                BATCH_EPISODE: dataset.index.episode_ids[i],
-                "prediction": pred,
-                "references": dataset.index.captions(i),
-                "tags": json.loads(dataset.index.tags[i]),
-                "correct": ok,
-            }
-            f.write(json.dumps(row) + "\n")
+    write_predictions(out / "predictions.jsonl", dataset, predictions, tags)
     if cfg.figures:
-        results["figures"] = draw_figures(model, dataset, results, cfg, out / "figures")
-    (out / "results.md").write_text(markdown_tables(results, model_label(model)), encoding="utf-8")
+        results["figures"] = draw_figures(
+            *(model, dataset, results, out / "figures", cfg.n_examples, cfg.n_passes, cfg.seed),
+            strategy=cfg.strategy,
+            beam_size=cfg.beam_size,
+            off=off,
+        )
+    (out / "results.md").write_text(markdown_tables(results, model.config.label), encoding="utf-8")
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     logger.info("All %.2f%% on %d episodes; results in %s", results["all"], len(dataset), out)
     return results

@@ -28,6 +28,7 @@ from typing import Any
 from dataset_builder.push import what_failed
 from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, WEIGHTS_FILE
 from robodesc.models import MODELS, RobodescModel
+from robodesc.models.pretrained import read_checkpoint_config
 
 logger = logging.getLogger(__name__)
 
@@ -176,7 +177,7 @@ def from_pretrained(repo_id_or_path: str | Path, **kwargs: Any) -> RobodescModel
         ValueError: If the checkpoint's ``type`` is not a registered model.
     """
     source = str(repo_id_or_path)
-    config = RobodescModel._read_checkpoint_config(source, kwargs)
+    config = read_checkpoint_config(source, kwargs)
     kind = config.get("type") if isinstance(config, dict) else None
     if kind not in MODELS:
         raise ValueError(f"{source} holds a model of unknown type {kind!r}; known: {sorted(MODELS)}.")

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from robodesc.metrics import TAG_METRIC_KEYS, TAG_METRIC_NAMES
+from robodesc.metrics import METRIC_NAMES, TAG_METRIC_KEYS, TAG_METRIC_NAMES
 
 # Kalirathinam, "Generating Natural Language Descriptions from Multimodal Data Traces of Robot Behavior",
 # MS thesis, Arizona State University, 2021, Table 4.2 ("Results and Comparisons Against Baseline
@@ -86,8 +86,6 @@ def _row_lines(table: dict, cells: Callable[[dict], str]) -> list[str]:
 
 def comparison_markdown(table: dict) -> str:
     """Table 4.2 with each cell as ``ours (thesis)``, then our caption metrics."""
-    from robodesc.evaluate import CAPTION_METRIC_NAMES
-
     head = " | ".join(TAG_METRIC_NAMES[k] for k in TAG_METRIC_KEYS)
     lines = [
         f"Table 4.2, re-run: tag metrics (%) on {table['test']} ({table['n_test_episodes']} episodes, "
@@ -99,14 +97,14 @@ def comparison_markdown(table: dict) -> str:
     lines += _row_lines(
         table, lambda r: " | ".join(_cell(r["ours"][k], r["thesis"][k]) for k in TAG_METRIC_KEYS)
     )
-    caption = [k for k in CAPTION_METRIC_NAMES if all(k in r["caption"] for r in table["rows"].values())]
+    caption = [k for k in METRIC_NAMES if all(k in r["caption"] for r in table["rows"].values())]
     if caption:
         lines += [
             "",
             "Caption metrics (pycocoevalcap, CIDEr-D on its x10 scale; the thesis gives them only as bars, "
             "Fig. 4.4)",
             "",
-            "| # | Model | Ctrl. | Img. | " + " | ".join(CAPTION_METRIC_NAMES[k] for k in caption) + " |",
+            "| # | Model | Ctrl. | Img. | " + " | ".join(METRIC_NAMES[k] for k in caption) + " |",
             "|---" * (len(caption) + 4) + "|",
         ]
         lines += _row_lines(table, lambda r: " | ".join(f"{r['caption'][k]:.4f}" for k in caption))

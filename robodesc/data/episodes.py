@@ -2,8 +2,8 @@
 
 ``EpisodeIndex`` reads everything that is small once (``meta/episodes``, the per-episode string features and
 the whole ``observation.state`` column, straight from the parquet without touching the videos) and decodes
-the two frames of an episode only on request, as two separate video lookups (one call spanning both would
-decode every frame in between; see the lerobot notes, section 3).
+the two frames of an episode only on request, as two separate video lookups (lerobot's pyav decoder, given
+several timestamps in one call, seeks to the first and decodes every frame up to the last).
 
 Example:
     >>> index = EpisodeIndex.load(DatasetConfig(root="data/robodesc"))  # doctest: +SKIP

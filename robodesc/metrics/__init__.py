@@ -2,6 +2,7 @@
 
 from robodesc.metrics.caption import (
     METRIC_KEYS,
+    METRIC_NAMES,
     Bleu,
     CaptionEvaluator,
     CaptionMetric,
@@ -17,10 +18,13 @@ from robodesc.metrics.tags import (
     compute_tag_metrics,
     per_item_correctness,
     per_task_metrics,
+    predicted_tag_accuracy,
+    predicted_tag_all,
 )
 
 __all__ = [
     "METRIC_KEYS",
+    "METRIC_NAMES",
     "TAG_METRIC_KEYS",
     "TAG_METRIC_NAMES",
     "Bleu",
@@ -34,4 +38,6 @@ __all__ = [
     "compute_tag_metrics",
     "per_item_correctness",
     "per_task_metrics",
+    "predicted_tag_accuracy",
+    "predicted_tag_all",
 ]

@@ -74,6 +74,44 @@ def per_item_correctness(predictions: Sequence[str], tags: Sequence[str | dict])
     return [tag_correctness(p, parse_tags(t)) for p, t in zip(predictions, tags, strict=True)]
 
 
+def predicted_tag_accuracy(
+    predicted: Sequence[dict[str, str]], truth: Sequence[str | dict]
+) -> dict[str, float]:
+    """Percent of episodes whose tag a model answered right, per key, over the episodes that have the key.
+
+    Args:
+        predicted: A model's own answer per episode, ``{key: value}`` (``RobodescModel.predict_tags``).
+        truth: The episodes' stored tags.
+    """
+    right: dict[str, int] = {}
+    seen: dict[str, int] = {}
+    for pred, t in zip(predicted, truth, strict=True):
+        for key, value in parse_tags(t).items():
+            if key == "task" or key not in pred:
+                continue
+            seen[key] = seen.get(key, 0) + 1
+            right[key] = right.get(key, 0) + int(pred[key] == str(value))
+    return {key: 100.0 * right[key] / seen[key] for key in sorted(seen)}
+
+
+def predicted_tag_all(
+    predicted: Sequence[dict[str, str]], truth: Sequence[str | dict]
+) -> tuple[float, dict[str, float]]:
+    """The thesis' "all" metric of tag answers: percent of episodes with every tag of their task right.
+
+    Returns:
+        The percent over all episodes and per task (by the episodes' ``task`` tag).
+    """
+    right: dict[str, list[bool]] = {}
+    for pred, t in zip(predicted, truth, strict=True):
+        tags = parse_tags(t)
+        ok = all(pred.get(k) == str(v) for k, v in tags.items() if k != "task")
+        right.setdefault(str(tags.get("task", "-")), []).append(ok)
+    n = sum(len(v) for v in right.values())
+    per_task = {task: 100.0 * sum(v) / len(v) for task, v in sorted(right.items())}
+    return 100.0 * sum(sum(v) for v in right.values()) / max(n, 1), per_task
+
+
 __all__ = [
     "TAG_METRIC_KEYS",
     "TAG_METRIC_NAMES",
@@ -82,4 +120,6 @@ __all__ = [
     "parse_tags",
     "per_item_correctness",
     "per_task_metrics",
+    "predicted_tag_accuracy",
+    "predicted_tag_all",
 ]

@@ -9,8 +9,9 @@ Example:
 from __future__ import annotations
 
 from robodesc.data.vocab import Vocabulary
-from robodesc.models.base import ModelConfig, RobodescModel
+from robodesc.models.base import RobodescModel
 from robodesc.models.captioner import CaptionerConfig, CaptionerModel
+from robodesc.models.configuration import ModelConfig
 from robodesc.models.m2t import M2TConfig, M2TModel
 
 # Explicit registry (STYLE §9: no mutable import-time registries).

@@ -94,10 +94,9 @@ def test_model_index_metrics_come_from_results_json(m2t_checkpoint, tmp_path):
     assert "@mastersthesis{kalirathinam2021generating" in text and "@inproceedings{cornia2020meshed" in text
     assert 'from_pretrained("someone/robodesc-m2t")' in text
     assert "decided" not in text  # the decoder alone decided every word
-    probed = {**RESULTS, "trace_probe": {"pick": {"object": 1.0}}, "heads_decide": ["quantity"]}
+    probed = {**RESULTS, "decoding": {"trace_probe": {"pick": {"object": 1.0}}}}
     text = str(render_model_card(m2t_checkpoint, probed, repo_id="someone/robodesc-m2t"))
     assert "the fitted trace probes decided pick's object (100.0%)" in " ".join(text.split())
-    assert "the tag heads decided quantity" in " ".join(text.split())
     assert f"]({m2t_checkpoint.parent / 'data' / 'robodesc' / 'README.md'})" in text  # local dataset card
     assert "123 steps\nof 8 samples, peak learning rate 0.0005, seed 7" in text
 

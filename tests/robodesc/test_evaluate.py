@@ -155,8 +155,8 @@ def test_cli_flags_and_bad_dataset(trained_checkpoint, recorded, tmp_path, caplo
     plain = json.loads((out / "results.json").read_text())
     assert rc == 0 and plain["strategy"] == "greedy"
     # the tiny training set (2 episodes per task) gives the trace probes nothing to fit: they answer nowhere
-    assert plain["trace_probe"] == {}
-    rc = main(  # the ablation without the trace probes
+    assert plain["decoding"] == {"trace_probe": {}} and plain["off"] == []
+    rc = main(  # the ablation without the trace probes: the same weights
         [
             f"--checkpoint={trained_checkpoint}",
             f"--dataset.root={recorded.test}",
@@ -164,28 +164,14 @@ def test_cli_flags_and_bad_dataset(trained_checkpoint, recorded, tmp_path, caplo
             "--caption_metrics=false",
             "--figures=false",
             "--strategy=greedy",
-            "--trace_probe=false",
+            "--off=[trace_probe]",
             "--progress=false",
         ]
     )
-    assert rc == 0 and json.loads((out / "no_probe" / "results.json").read_text())["trace_probe"] is None
-    rc = main(  # the tag heads decide the quantity words
-        [
-            f"--checkpoint={trained_checkpoint}",
-            f"--dataset.root={recorded.test}",
-            f"--output_dir={out / 'heads'}",
-            "--caption_metrics=false",
-            "--figures=false",
-            "--heads_decide=[quantity]",
-            "--progress=false",
-        ]
-    )
-    heads = json.loads((out / "heads" / "results.json").read_text())
-    assert rc == 0 and heads["heads_decide"] == ["quantity"]
-    rc = main(
-        [f"--checkpoint={trained_checkpoint}", f"--dataset.root={recorded.test}", "--heads_decide=[agent]"]
-    )
-    assert rc == 2 and "heads_decide" in caplog.text
+    ablated = json.loads((out / "no_probe" / "results.json").read_text())
+    assert rc == 0 and ablated["off"] == ["trace_probe"] and ablated["decoding"] == {}
+    rc = main([f"--checkpoint={trained_checkpoint}", f"--dataset.root={recorded.test}", "--off=[heads]"])
+    assert rc == 2 and "no decoding option ['heads']" in caplog.text and "['trace_probe']" in caplog.text
     rc = main(
         [f"--checkpoint={trained_checkpoint}", f"--dataset.root={tmp_path / 'nowhere'}", "--progress=false"]
     )

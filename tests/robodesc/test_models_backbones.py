@@ -13,7 +13,7 @@ def test_small_cnn_gives_25_regions_per_image():
     cnn = SmallCNN()
     out = cnn(torch.rand(3, 3, 128, 128))
     assert out.shape == (3, 25, 256)
-    # the notes' budget: ~390k parameters at (32, 64, 128, 256)
+    # ~390k parameters at the default widths (32, 64, 128, 256), as the module docstring says
     assert 380_000 < sum(p.numel() for p in cnn.parameters()) < 400_000
     # region order is row-major over the 5x5 grid: changing the top-left corner changes region 0 most
     x = torch.rand(1, 3, 128, 128)

@@ -442,15 +442,16 @@ def test_joint_normalizer_standardises_each_step_and_joint():
 
 @pytest.mark.parametrize("modality", ["both", "control"])
 def test_joint_statistics_travel_with_the_checkpoint(tmp_path, modality):
-    from robodesc.models.normalize import fit_joint_normalizers
-
     config = small_config(modality=modality)
     model = CaptionerModel(config, VOCAB).eval()
     traces = 2.0 + torch.randn(50, config.n_joint_steps, config.joint_dim)
-    assert fit_joint_normalizers(model, traces) == 1
+    model.fit_data_statistics(traces, [])
     model.save_pretrained(tmp_path)
     loaded = CaptionerModel.from_pretrained(tmp_path)
     torch.testing.assert_close(loaded.model.joint_encoder.norm.mean, traces.mean(0))
     batch = make_batch(config)
     assert loaded.generate(batch) == model.generate(batch)
-    assert fit_joint_normalizers(CaptionerModel(small_config(modality="image"), VOCAB), traces) == 0
+    image_only = CaptionerModel(small_config(modality="image"), VOCAB)
+    before = {k: v.clone() for k, v in image_only.state_dict().items()}
+    image_only.fit_data_statistics(traces, [])  # no joint encoder: nothing to fit
+    assert all(torch.equal(before[k], v) for k, v in image_only.state_dict().items())

@@ -14,12 +14,14 @@ import torch
 from robodesc.metrics import TAG_METRIC_KEYS
 from robodesc.study import ComparisonConfig, GeneralizationConfig, main, run_comparison
 from robodesc.study_report import (
+    GENERALIZATION_NAMES,
     README_END,
     README_START,
     ROWS,
     THESIS_TABLE_4_2,
     THESIS_TABLE_4_3,
     comparison_markdown,
+    generalization_markdown,
     results_section,
 )
 
@@ -55,14 +57,50 @@ def _row_results(out: Path, key: str) -> dict:
     return json.loads((out / "rows" / key / "eval" / "results.json").read_text())
 
 
-def test_thesis_constants_are_the_printed_tables():
-    assert list(THESIS_TABLE_4_2) == list(ROWS)
-    assert THESIS_TABLE_4_2["ours_both"]["all"] == 93.20 and THESIS_TABLE_4_2["m2t_image"]["all"] == 87.00
-    assert THESIS_TABLE_4_2["ours_control"]["object_color"] == 7.32
-    assert THESIS_TABLE_4_3["motion_variation"]["direction"] == 72.85
-    assert all(
-        list(v) == list(TAG_METRIC_KEYS) for v in (*THESIS_TABLE_4_2.values(), *THESIS_TABLE_4_3.values())
-    )
+def _thesis_cells(md: str) -> list[list[float]]:
+    """The thesis numbers, "(93.20)", of each table row of rendered Markdown."""
+    rows = [line for line in md.splitlines() if line.startswith("| ") and "(" in line]
+    return [[float(x) for x in re.findall(r"\((\d+\.\d+)\)", line)] for line in rows]
+
+
+def test_the_thesis_tables_render_beside_ours_in_column_order():
+    assert list(THESIS_TABLE_4_2) == list(ROWS) and list(THESIS_TABLE_4_3) == list(GENERALIZATION_NAMES)
+    for table in (THESIS_TABLE_4_2, THESIS_TABLE_4_3):
+        for values in table.values():
+            assert list(values) == list(TAG_METRIC_KEYS) and all(0.0 <= v <= 100.0 for v in values.values())
+    unmeasured = dict.fromkeys(TAG_METRIC_KEYS)  # a row without our numbers still shows the thesis'
+    comparison = {
+        "test": "t",
+        "n_test_episodes": 1,
+        "best": "ours_both",
+        "command": "c",
+        "rows": {
+            key: {
+                "label": row.label,
+                "ctrl": row.ctrl,
+                "img": row.img,
+                "caption": {},
+                "thesis": THESIS_TABLE_4_2[key],
+            }
+            | {"ours": {**unmeasured, "all": 1.0}}
+            for key, row in ROWS.items()
+        },
+    }
+    generalization = {
+        "model": "m",
+        "command": "c",
+        "sets": {
+            key: {"label": label, "n_episodes": 3, "ours": unmeasured, "thesis": THESIS_TABLE_4_3[key]}
+            for key, label in GENERALIZATION_NAMES.items()
+        },
+    }
+    for md, table in (
+        (comparison_markdown(comparison), THESIS_TABLE_4_2),
+        (generalization_markdown(generalization), THESIS_TABLE_4_3),
+    ):
+        want = [[round(v, 2) for v in row.values()] for row in table.values()]
+        assert _thesis_cells(md) == want
+        assert md.count("– (") == len(table) * (len(TAG_METRIC_KEYS) - (table is THESIS_TABLE_4_2))
 
 
 def test_comparison_trains_five_rows_and_tabulates_them(comparison):

@@ -1,8 +1,5 @@
 """Fitted trace probes: what they fit, what they refuse, how they decide decoding, checkpoints with them."""
 
-import dataclasses
-import json
-
 import pytest
 import torch
 from test_models_captioner import make_batch, small_config
@@ -10,14 +7,15 @@ from test_models_captioner import make_batch, small_config
 from robodesc.constants import BATCH_JOINTS
 from robodesc.data.vocab import Vocabulary
 from robodesc.models.captioner import CaptionerModel
-from robodesc.models.tag_head import (
+from robodesc.models.captioner.tags import encode_tag_targets, predicted_tags, tag_classes_of, tag_tasks_of
+from robodesc.models.captioner.trace_probe import (
+    GRASP_RANGE,
     GRIPPER_CHANNELS,
-    encode_tag_targets,
-    predicted_tags,
-    tag_classes_of,
-    tag_tasks_of,
+    UNSEEN_LOGIT,
+    TraceProbe,
+    format_probe_report,
+    grasp_bins,
 )
-from robodesc.models.trace_probe import UNSEEN_LOGIT, TraceProbe, fit_trace_probes, format_probe_report
 
 torch.set_num_threads(1)
 
@@ -115,11 +113,6 @@ def test_a_value_never_seen_with_an_action_is_never_predicted_for_it():
     assert float(probe(x, pick)[1][:, probe.keys.index("object")].min()) >= 0.95
     x[:, :, GRIPPER_CHANNELS[0]] = WIDTH["mug"] + 0.006  # 6 mm of gripper travel off every training grasp
     assert float(probe(x, pick)[1][:, probe.keys.index("object")].max()) == 0.0
-    # probes saved before the guard load as supporting every grasp
-    old = {k: v for k, v in probe.state_dict().items() if k != "grasp_support"}
-    again = TraceProbe(CLASSES, T, D, grasp_bins=64)
-    again.load_state_dict(old)
-    assert bool(again.grasp_support.all()) and torch.equal(again.weight, probe.weight)
 
 
 def test_fit_rejects_mismatched_inputs_and_needs_an_action_key():
@@ -139,14 +132,17 @@ def captioner_with_probe(**overrides) -> CaptionerModel:
         vocab_size=len(vocab), tag_classes=CLASSES, tag_tasks=tag_tasks_of(TRAIN[1]), **overrides
     )
     model = CaptionerModel(config, vocab).eval()
-    report = fit_trace_probes(model, TRAIN[0], TRAIN[1])
-    assert (report is not None) == config.trace_probe  # None: the model has no probe to fit
+    model.fit_data_statistics(*TRAIN)
+    norm = model.model.joint_encoder.norm
+    torch.testing.assert_close(norm.mean, TRAIN[0].mean(0))  # the encoder's standardisation too
+    if model.model.trace_probe is not None:
+        assert float(model.model.trace_probe.accuracy.max()) > 0.9
     return model
 
 
 def test_the_probe_decides_decoding_over_the_heads_where_it_answers():
     model = captioner_with_probe()
-    assert model.config.uses_trace_probe and not model.config.heads_decide
+    assert model.config.uses_trace_probe and model.decoding_options().keys() == {"trace_probe"}
     keys = list(CLASSES)
     x, tags = episodes(8, 2)
     batch = make_batch(model.config, B=8)
@@ -176,30 +172,90 @@ def test_the_probe_decides_decoding_over_the_heads_where_it_answers():
     assert picks and [answered[b]["object"] for b in picks] == [tags[b]["object"] for b in picks]
     assert all(a["quantity"] == "fully" for a in answered)  # Pick has no quantity: the heads' answer stays
     assert len(model.predict_tags(batch)) == 8
-    # a probe that must be perfect to answer answers nowhere here: no bar at all
-    strict = dataclasses.replace(model.config, trace_probe_min_accuracy=1.0)
-    model.config = strict
-    model.model.config = strict
-    memory.trace_logits, memory.probe_decides = model.model.probe_answers(memory.tag_logits, x)
-    memory.probe_decides[:] = False
+    memory.probe_decides[:] = False  # a probe that answers nowhere bars nothing
     assert model.banned_words(memory) is None
 
 
-def test_checkpoints_keep_the_fitted_probe_and_older_ones_load_without(tmp_path):
+def test_the_probe_is_a_decoding_option_that_can_be_switched_off():
+    model = captioner_with_probe()
+    x, tags = episodes(8, 2)
+    batch = make_batch(model.config, B=8)
+    batch[BATCH_JOINTS] = x
+    on = model.encode_for_decoding(batch, frozenset())
+    off = model.encode_for_decoding(batch, frozenset({"trace_probe"}))
+    assert on.probe_decides is not None and bool(on.probe_decides.any())
+    assert off.probe_decides is None and off.trace_logits is None and off.banned is None
+    heads_only = predicted_tags(model.model.encode(batch).tag_logits, CLASSES)
+    assert model.predict_tags(batch, off=["trace_probe"]) == heads_only
+    report = model.decoding_report()
+    assert report["trace_probe"]["pick"]["object"] >= 0.95 and model.decoding_report(["trace_probe"]) == {}
+    # the words the probe bars never appear in what it decodes; without it the same weights decode freely
+    for strategy in ("greedy", "beam"):
+        out = model.generate_ids(batch, strategy=strategy, beam_size=3)
+        assert not any(on.banned[b, t] for b in range(8) for t in out.tokens[b].tolist())
+    with pytest.raises(ValueError, match=r"no decoding option \['trace'\].*\['trace_probe'\]"):
+        model.generate_ids(batch, off=["trace"])
+    plain = captioner_with_probe(trace_probe=False)
+    assert plain.model.trace_probe is None and plain.decoding_options() == {}
+    with pytest.raises(ValueError, match="none"):
+        plain.generate_ids(batch, off=["trace_probe"])
+
+
+def test_checkpoints_keep_the_fitted_probe(tmp_path):
     model = captioner_with_probe()
     model.save_pretrained(tmp_path / "new")
     loaded = CaptionerModel.from_pretrained(tmp_path / "new")
     assert torch.equal(loaded.model.trace_probe.accuracy, model.model.trace_probe.accuracy)
+    assert torch.equal(loaded.model.trace_probe.grasp_support, model.model.trace_probe.grasp_support)
     assert float(loaded.model.trace_probe.accuracy.max()) > 0.9
-    # a checkpoint written before trace probes existed: no `trace_probe` field, no probe tensors
-    old = captioner_with_probe(trace_probe=False)
-    assert old.model.trace_probe is None
-    old.save_pretrained(tmp_path / "old")
-    path = tmp_path / "old" / "config.json"
-    saved = json.loads(path.read_text())
-    del saved["trace_probe"], saved["trace_probe_min_accuracy"]
-    path.write_text(json.dumps(saved))
-    assert CaptionerModel.from_pretrained(tmp_path / "old").model.trace_probe is None
+
+
+def test_banned_words_keep_the_words_of_another_key_of_the_action():
+    """Where the probe decides Pour's container, a rival container's word that names the bowl stays."""
+    pour = {"task": "pour", "action": "pour", "quantity": "fully"}
+    tags = [{**pour, "object1": "glass", "object2": "mug"}, {**pour, "object1": "mug", "object2": "bowl"}]
+    tags += [
+        {"task": "pick", "action": "pick", "object": "can"},
+        {"task": "pick", "action": "pick", "object": "jar"},
+    ]
+    vocab = Vocabulary.build(["the glass was poured into the mug", "a bowl", "the can and the jar"])
+    classes = tag_classes_of(tags)
+    config = small_config(vocab_size=len(vocab), tag_classes=classes, tag_tasks=tag_tasks_of(tags))
+    model = CaptionerModel(config, vocab).eval()
+    memory = model.model.encode(make_batch(config, B=2))
+    chosen = [
+        {"action": "pour", "object1": "glass", "object2": "mug"},
+        {"action": "pour", "object1": "glass"},
+    ]
+    chosen[1]["object2"] = "bowl"
+    memory.tag_logits = [
+        torch.tensor([[9.0 if v == c.get(key, values[0]) else 0.0 for v in values] for c in chosen])
+        for key, values in classes.items()
+    ]
+    keys = list(classes)
+    memory.probe_decides = torch.zeros(2, len(keys), dtype=torch.bool)
+    memory.probe_decides[:, keys.index("object1")] = True
+    memory.probe_decides[:, keys.index("object")] = True  # a Pick key: never barred in a Pour
+    memory.trace_logits = [torch.zeros_like(lg) for lg in memory.tag_logits]
+    memory.trace_logits[keys.index("object1")] = memory.tag_logits[keys.index("object1")]
+    barred = [
+        {w for w in ("glass", "mug", "bowl", "can", "jar") if model.banned_words(memory)[b, vocab.id_of(w)]}
+        for b in range(2)
+    ]
+    assert barred == [set(), {"mug"}]  # "mug" names the bowl of the first pour: kept there
+
+
+def test_grasp_features_put_each_grippers_most_closed_value_on_its_bin():
+    raw = torch.ones(3, 10, 14)
+    raw[0, 4, 6], raw[0, 7, 13] = 0.6, 0.3  # the left gripper closed to 0.6 once, the right to 0.3
+    raw[1, :, 6] = -3.0  # below the range: the first bin, not nothing
+    raw[2, 2, 13] = 0.6
+    centers = torch.linspace(*GRASP_RANGE, 24)
+    bins = grasp_bins(raw, centers).view(3, 2, 24)
+    torch.testing.assert_close(bins.sum(-1), torch.ones(3, 2))
+    nearest = lambda v: int((centers - v).abs().argmin())  # noqa: E731
+    assert bins[0].argmax(-1).tolist() == [nearest(0.6), nearest(0.3)]
+    assert bins[1, 0].argmax() == 0 and bins[2, 1].argmax() == nearest(0.6) == bins[0, 0].argmax()
 
 
 def test_the_thesis_preset_and_image_only_models_have_no_probe():

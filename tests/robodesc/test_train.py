@@ -57,6 +57,11 @@ def test_train_writes_loadable_checkpoints(tiny_config, tiny_model, tmp_path):
     )
     norm = model.model.joint_encoder.norm
     torch.testing.assert_close(norm.mean, traces.mean(0))
+    # The tag classes and which actions have which keys come from the training tags.
+    tags = [json.loads(t) for t in index.tags]
+    actions = sorted({t["action"] for t in tags})
+    assert model.config.tag_classes["action"] == actions == model.config.tag_tasks["action"]
+    assert model.config.tag_classes["object"] == sorted({t["object"] for t in tags})
 
 
 @pytest.mark.parametrize(
@@ -69,25 +74,6 @@ def test_every_modality_trains(tiny_config, tiny_model, tmp_path, modality, back
     loaded = CaptionerModel.from_pretrained(result.checkpoint)
     assert loaded.config.modality == modality and loaded.config.backbone == backbone
     assert math.isfinite(result.train_loss)
-
-
-def test_train_fits_the_per_task_joint_statistics(tiny_config, tiny_model, recorded, tmp_path):
-    from robodesc.data.episodes import EpisodeIndex
-
-    result = train(
-        tiny_config(tmp_path / "run", model=tiny_model(tag_task_probe=True), steps=1, eval_every=0)
-    )
-    model = CaptionerModel.from_pretrained(result.checkpoint)
-    head, norm = model.model.tag_head, model.model.joint_encoder.norm
-    actions = model.config.tag_classes["action"]
-    tags = [json.loads(t) for t in EpisodeIndex.load(DatasetConfig(root=str(recorded.train))).tags]
-    counts = torch.tensor([sum(t["action"] == a for t in tags) for a in actions], dtype=torch.float32)
-    assert len(actions) >= 2 and bool((counts >= 2).all())
-    assert model.config.tag_tasks["action"] == actions  # which actions have which keys: kept for decoding
-    # every task has its own statistics, and their episode-weighted mean is the all-task one
-    assert not torch.allclose(head.task_norm.mean[0], head.task_norm.mean[1])
-    weighted = (counts[:, None, None] * head.task_norm.mean).sum(0) / counts.sum()
-    torch.testing.assert_close(weighted, norm.mean, atol=1e-5, rtol=1e-5)
 
 
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_config, tmp_path):

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import ClassVar
 
 from robodesc.constants import BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
-from robodesc.models.base import ModelConfig
-from robodesc.models.captioner.configuration_captioner import EFFICIENTNET_LITE0_DIM
+from robodesc.models.backbones import EfficientNetLite0Regions
+from robodesc.models.configuration import ModelConfig, RegionGrid
 
 
 class M2TModality(StrEnum):
@@ -20,7 +20,7 @@ class M2TModality(StrEnum):
 
 @ModelConfig.register_subclass("m2t")
 @dataclass
-class M2TConfig(ModelConfig):
+class M2TConfig(RegionGrid, ModelConfig):
     """Configuration of ``M2TModel``.
 
     Defaults are a CPU preset (d 128, 2 layers, 4 heads, FFN 512, 64 joint steps) that trains on two cores;
@@ -76,42 +76,32 @@ class M2TConfig(ModelConfig):
     # Dropout probability (paper 0.1)
     dropout: float = 0.1
 
+    PRESETS: ClassVar[dict[str, dict[str, object]]] = {
+        "cpu": {},
+        "thesis": {
+            "d_model": 512,
+            "n_layers": 3,
+            "n_heads": 8,
+            "d_ff": 2048,
+            "n_memory": 40,
+            "n_joint_steps": 270,
+        },
+    }
+
     def __post_init__(self) -> None:
-        try:
-            self.modality = M2TModality(self.modality)
-        except ValueError:
-            raise ValueError(
-                f"`modality` must be one of {[m.value for m in M2TModality]}. Got {self.modality!r}."
-            ) from None
-        for name in (
-            "d_model",
-            "n_layers",
-            "n_heads",
-            "d_ff",
-            "n_memory",
-            "n_joint_steps",
-            "joint_dim",
-            "n_images",
-            "region_grid",
-            "beam_size",
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"`{name}` must be a positive integer. Got {value!r}.")
+        self.modality = self.check_choice("modality", M2TModality)
+        self.check_positive_ints(
+            *("d_model", "n_layers", "n_heads", "d_ff", "n_memory", "n_joint_steps"),
+            *("joint_dim", "n_images", "region_grid", "beam_size"),
+        )
         if self.d_model % self.n_heads:
             raise ValueError(f"`d_model` ({self.d_model}) must be divisible by `n_heads` ({self.n_heads}).")
         self.check_decoder_fields()
 
-    @classmethod
-    def preset(cls, name: str, **overrides: object) -> M2TConfig:
-        """Build a named preset ("cpu": the defaults; "thesis": the paper's sizes), overriding fields.
-
-        Raises:
-            ValueError: If ``name`` is not a preset.
-        """
-        if name not in PRESETS:
-            raise ValueError(f"`name` must be one of {sorted(PRESETS)}. Got {name!r}.")
-        return dataclasses.replace(cls(**PRESETS[name]), **overrides)
+    @property
+    def label(self) -> str:
+        """Short description for tables, e.g. ``m2t (image, d=128)``."""
+        return f"{self.type} ({self.modality.value}, d={self.d_model})"
 
     # --------------------------------------------------------------------------------- data needs
     @property
@@ -125,24 +115,9 @@ class M2TConfig(ModelConfig):
         return self.d_model // self.n_heads
 
     @property
-    def regions_per_image(self) -> int:
-        """Regions per image (25 by default)."""
-        return self.region_grid**2
-
-    @property
-    def n_regions(self) -> int:
-        """R, regions per example: start-image regions then end-image regions (50 by default)."""
-        return self.n_images * self.regions_per_image
-
-    @property
     def feature_dim(self) -> int:
         """F, width of one region feature (EfficientNet-Lite0: 1280)."""
-        return EFFICIENTNET_LITE0_DIM
-
-    @property
-    def efficientnet_image_size(self) -> int:
-        """Input side of the frozen backbone that gives ``region_grid`` x ``region_grid`` regions."""
-        return 32 * self.region_grid
+        return EfficientNetLite0Regions.FEATURE_DIM
 
     @property
     def input_keys(self) -> tuple[str, ...]:
@@ -153,16 +128,3 @@ class M2TConfig(ModelConfig):
     def train_keys(self) -> tuple[str, ...]:
         """Batch keys the model reads for training."""
         return (*self.input_keys, BATCH_TOKENS)
-
-
-PRESETS: dict[str, dict[str, object]] = {
-    "cpu": {},
-    "thesis": {
-        "d_model": 512,
-        "n_layers": 3,
-        "n_heads": 8,
-        "d_ff": 2048,
-        "n_memory": 40,
-        "n_joint_steps": 270,
-    },
-}

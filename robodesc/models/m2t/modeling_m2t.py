@@ -1,7 +1,7 @@
 """Meshed-Memory Transformer baseline (Cornia et al., CVPR 2020) on ``F.scaled_dot_product_attention``.
 
-Re-implemented from the paper ("Meshed-Memory Transformer for Image Captioning") and the notes'
-description of its reference code (aimagelab/meshed-memory-transformer, BSD-3); no code is copied.
+Re-implemented from the paper ("Meshed-Memory Transformer for Image Captioning") and the structure of its
+reference code (aimagelab/meshed-memory-transformer, BSD-3); no code is copied.
 
 Data flow (B batch, R regions, T joint steps, N = R (+ T) encoder tokens, D width, h heads, d = D / h,
 M memory slots, n layers, L tokens, V vocabulary)::
@@ -22,7 +22,7 @@ The cross-attention keys and values of every (decoder layer, encoder level) pair
 encoder, so ``M2T.encode`` projects them once per sequence (``M2TMemory``), and decoding is incremental:
 the state carries each decoder layer's self-attention keys and values of the tokens so far, so a step
 costs one position, not the whole prefix (the reference code re-projects the encoder K/V every step).
-Greedy and beam search are the shared ones of ``robodesc.models.decoding``, driven by ``M2TModel.step``.
+Greedy and beam search are ``RobodescModel``'s, driven by ``M2TModel.step``.
 """
 
 from __future__ import annotations
@@ -36,9 +36,8 @@ from torch import Tensor, nn
 
 from robodesc.constants import BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
 from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
-from robodesc.models.base import RobodescModel, check_batch_keys
-from robodesc.models.captioner.modeling_captioner import StochasticForwardOutput
-from robodesc.models.decoding import DecodeStrategy, GenerationOutput, beam_search, decode_args, greedy_search
+from robodesc.models.base import RobodescModel
+from robodesc.models.generation import check_batch_keys
 from robodesc.models.m2t.configuration_m2t import M2TConfig
 from robodesc.models.normalize import JointNormalizer
 
@@ -290,7 +289,9 @@ class M2T(nn.Module):
 
 # ---------------------------------------------------------------------------------------------- wrapper
 class M2TModel(RobodescModel):
-    """Meshed-Memory Transformer wrapper: loss, decoding, stochastic forward pass, checkpoints.
+    """Meshed-Memory Transformer wrapper: loss and the incremental decoding step.
+
+    Decoding, the stochastic forward pass and checkpoints are ``RobodescModel``'s, driven by ``step``.
 
     Args:
         config: The model configuration.
@@ -302,6 +303,7 @@ class M2TModel(RobodescModel):
 
     config_class = M2TConfig
     name = "m2t"
+    stochastic_rows = 256
 
     def __init__(self, config: M2TConfig, vocab: Vocabulary | None = None) -> None:
         super().__init__(config, vocab)  # checks len(vocab) == config.vocab_size
@@ -323,7 +325,7 @@ class M2TModel(RobodescModel):
         Returns:
             The mean token loss and scalars ``loss``, ``token_acc`` and ``n_tokens``.
         """
-        check_batch_keys(batch, self.config.train_keys, f"M2TModel({self.config.modality.value})")
+        check_batch_keys(batch, self.config.train_keys, self.config.label)
         tokens = batch[BATCH_TOKENS]  # (B, L)
         length = int((tokens != PAD_ID).sum(dim=1).max())  # trailing all-pad columns carry no loss
         inputs, targets = tokens[:, : length - 1], tokens[:, 1:length]  # (B, L-1)
@@ -331,6 +333,19 @@ class M2TModel(RobodescModel):
         return self.caption_loss(logits, targets)
 
     # ------------------------------------------------------------------------------------ decoding
+    @property
+    def longest_caption(self) -> int:
+        """``config.max_len``: the size of the sinusoidal position table."""
+        return self.config.max_len
+
+    def encode_for_decoding(self, batch: dict[str, Tensor], off: frozenset[str]) -> M2TMemory:
+        """Encode once and project every decoder layer's cross-attention keys/values (no options)."""
+        return self.model.encode(batch)
+
+    def initial_state(self, memory: M2TMemory) -> Tensor:
+        """(B, n_dec, 2, h, 0, d): no self-attention keys/values before the first token."""
+        return self.model.empty_cache(memory.mask.shape[0], memory.mask.device)
+
     def step(self, tokens: Tensor, cache: Tensor, memory: M2TMemory) -> tuple[Tensor, Tensor, None]:
         """One incremental decoding step shared by greedy and beam search.
 
@@ -347,103 +362,3 @@ class M2TModel(RobodescModel):
         logits = logits[:, 0].float()
         logits[:, [PAD_ID, SOS_ID]] = float("-inf")
         return logits.log_softmax(dim=-1), cache, None
-
-    @torch.no_grad()
-    def generate_ids(
-        self,
-        batch: dict[str, Tensor],
-        max_len: int | None = None,
-        strategy: DecodeStrategy | str = DecodeStrategy.GREEDY,
-        beam_size: int | None = None,
-        return_attention: bool = False,
-    ) -> GenerationOutput:
-        """Decode token ids (see ``CaptionerModel.generate_ids``; ``image_attention`` is always None).
-
-        Raises:
-            ValueError: On an unknown strategy or bad ``max_len``/``beam_size``.
-        """
-        strategy, max_len, beam_size = decode_args(
-            strategy, max_len, beam_size, self.config, longest=self.config.max_len
-        )
-        check_batch_keys(batch, self.config.input_keys, f"M2TModel({self.config.modality.value})")
-        memory = self.model.encode(batch)
-        B, device = memory.mask.shape[0], memory.mask.device
-        if strategy == DecodeStrategy.GREEDY:
-            return greedy_search(
-                lambda tokens, cache: self.step(tokens, cache, memory),
-                self.model.empty_cache(B, device),
-                batch_size=B,
-                n_steps=max_len - 1,
-                device=device,
-            )
-        memory = memory.repeat_interleave(beam_size)  # encoded once, shared by the example's beams
-        return beam_search(
-            lambda tokens, cache: self.step(tokens, cache, memory),
-            self.model.empty_cache(B * beam_size, device),
-            reorder=lambda cache, index: cache.index_select(0, index),
-            batch_size=B,
-            beam_size=beam_size,
-            n_steps=max_len - 1,
-            device=device,
-        )
-
-    @torch.no_grad()
-    def generate(
-        self,
-        batch: dict[str, Tensor],
-        max_len: int | None = None,
-        strategy: DecodeStrategy | str = DecodeStrategy.GREEDY,
-        beam_size: int | None = None,
-    ) -> list[str]:
-        """Generate one sentence per example with the model's vocabulary ("greedy" or "beam").
-
-        Raises:
-            RuntimeError: If the model holds no vocabulary (use ``generate_ids`` then).
-        """
-        if self.vocab is None:
-            raise RuntimeError("M2TModel.generate needs a vocabulary: pass `vocab=` or use generate_ids().")
-        out = self.generate_ids(batch, max_len, strategy, beam_size)
-        return self.vocab.decode_batch(out.tokens.tolist())
-
-    @torch.no_grad()
-    def stochastic_forward(
-        self, batch: dict[str, Tensor], n_passes: int = 500, tokens: Tensor | None = None, max_rows: int = 256
-    ) -> StochasticForwardOutput:
-        """Per-word mean and variance of the token probability over MC-dropout passes (thesis §4.6).
-
-        Same contract as ``CaptionerModel.stochastic_forward``: the sentence (greedy unless ``tokens`` is
-        given) is scored ``n_passes`` times, teacher-forced, with only dropout active.
-
-        Raises:
-            ValueError: If ``n_passes`` or ``max_rows`` < 1.
-        """
-        if n_passes < 1 or max_rows < 1:
-            raise ValueError(f"`n_passes` and `max_rows` must be >= 1. Got {n_passes} and {max_rows}.")
-        was_training = self.training
-        self.eval()
-        try:
-            if tokens is None:
-                tokens = self.generate_ids(batch).tokens  # (B, L)
-            B, L = tokens.shape
-            inputs = torch.cat([tokens.new_full((B, 1), SOS_ID), tokens[:, :-1]], dim=1)  # (B, L)
-            rows = torch.arange(B, device=tokens.device).repeat_interleave(n_passes)  # (B * P,)
-            probs = torch.empty(B * n_passes, L, device=tokens.device)
-            with self.mc_dropout():
-                for start in range(0, rows.numel(), max_rows):
-                    idx = rows[start : start + max_rows]
-                    sub = {k: batch[k].index_select(0, idx) for k in self.config.input_keys}
-                    logits = self.teacher_forced_logits(sub, inputs[idx]).float()  # (n, L, V)
-                    probs[start : start + idx.numel()] = logits.softmax(-1).gather(
-                        -1, tokens[idx][..., None]
-                    )[..., 0]
-        finally:
-            self.train(was_training)
-        mask = tokens != PAD_ID
-        probs = probs.view(B, n_passes, L).masked_fill(~mask[:, None], 0.0)  # (B, P, L)
-        return StochasticForwardOutput(
-            tokens=tokens,
-            mask=mask,
-            mean_prob=probs.mean(dim=1),
-            var_prob=probs.var(dim=1, correction=0),
-            sentences=self.vocab.decode_batch(tokens.tolist()) if self.vocab is not None else None,
-        )

@@ -1,11 +1,10 @@
 """Fitted trace probes (ours, not in the thesis): what the joint trace alone says, decided before decoding.
 
-The tags a robot's own motion fixes (which object it held, how far it poured) are in the 14-D trace, and
-a softmax regression on the standardised trace reads them off far better than the captioner learns to
-(``bench/joint_probe.py``: Pick's and Exchange's object 100% on test from the grasp widths, Pour's
-quantity 97.5%), while the decoder, trained end to end, names them in 80-90% of its sentences. So beside
-the trained model sits one small regression per (task, tag key), fitted once on the training episodes
-before training starts (full batch, seconds; no gradient ever reaches the captioner from it):
+The tags a robot's own motion fixes (which object it held, how far it poured) are in the 14-D trace, and a
+softmax regression on the standardised trace reads them off better than the captioner, trained end to end,
+learns to name them. So beside the trained model sits one small regression per (task, tag key), fitted
+once on the training episodes before training starts (full batch, seconds; no gradient ever reaches the
+captioner from it):
 
     features  x = [vec(J); max_t J; min_t J; bins(g)]        J the trace standardised per (step, joint)
                                                               over all training episodes, g each gripper's
@@ -15,13 +14,11 @@ before training starts (full batch, seconds; no gradient ever reaches the captio
 Which feature set a (task, key) uses (the grasp widths alone, the trace alone, or both) and how good it is
 are chosen by k-fold cross-validation on the training episodes; only a probe whose cross-validated accuracy
 reaches ``CaptionerConfig.trace_probe_min_accuracy`` answers. Where it answers (per example, for the action
-the tag heads name), decoding may not write the words of the key's other values (as with
-``heads_decide``): the probe decides the key, the decoder writes the sentence. Colours are never probed (the
-trace does not see them), nor keys with a single value per task. What was held (``HELD_KEYS``) is named
-only for a grasp like the action's training grasps (each gripper's most-closed value within
-``SUPPORT_TOLERANCE`` of one seen in training): a variant object closes the gripper elsewhere, and there
-the heads and the images decide. ``python -m robodesc.refit_probe`` refits the probes of a trained
-checkpoint (e.g. one trained before they existed).
+the tag heads name), decoding may not write the words of the key's other values: the probe decides the
+key, the decoder writes the sentence. Colours are never probed (the trace does not see them), nor keys with
+a single value per task. What was held (``HELD_KEYS``) is named only for a grasp like the action's training
+grasps (each gripper's most-closed value within ``SUPPORT_TOLERANCE`` of one seen in training): an object
+of another size closes the gripper elsewhere, and there the heads and the images decide.
 """
 
 from __future__ import annotations
@@ -32,31 +29,42 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from robodesc.models.captioner.tags import IGNORE_TAG, encode_tag_targets
 from robodesc.models.normalize import JointNormalizer
-from robodesc.models.tag_head import (
-    GRASP_RANGE,
-    GRIPPER_CHANNELS,
-    IGNORE_TAG,
-    encode_tag_targets,
-    grasp_bins,
-    most_closed,
-)
 
+# Gripper openings in the 14-D trace (left arm first: 6 joints + gripper per arm), and their range
+# (1 = open; the Robotiq fingers overshoot to ~1.034) that the grasp-width bins cover.
+GRIPPER_CHANNELS = (6, 13)
+GRASP_RANGE = (-0.05, 1.1)
 # Tag keys a trace probe may answer for: what was held and how much was poured, never a colour.
 PROBE_KEYS = ("quantity", "object", "object1", "object2")
 # Keys naming what a gripper held: their probes answer only for grasps like the training ones (below).
 HELD_KEYS = ("object", "object1")
-# Bins of the grasp-width features per gripper (bench/joint_probe.py --grasp-bins: 256 names Pick's and
-# Exchange's object in every test episode).
+# Bins of the grasp-width features per gripper (fine enough to tell objects a few mm apart).
 PROBE_GRASP_BINS = 256
 # The logit of a value the task never had in training (never predicted).
 UNSEEN_LOGIT = -1e4
 # The grasps seen per action: each gripper's most-closed value on this many bins over its range, marked
-# within SUPPORT_TOLERANCE of a training episode of the action. One object's grasp closes within +-0.002
-# over the 400 training picks; the object-variation set's variant objects close 0.003-0.028 away from
-# every training grasp, and the probes named the training object of the nearest width for them.
+# within SUPPORT_TOLERANCE of a training episode of the action (one object's scripted grasp closes the
+# gripper to within a few thousandths; docs/design.md).
 SUPPORT_BINS = 1024
 SUPPORT_TOLERANCE = 0.0025
+
+
+def most_closed(raw_trace: Tensor) -> Tensor:
+    """(B, 2): each gripper's most-closed value over the (B, T, D) trace (how wide what it held was)."""
+    return raw_trace[..., list(GRIPPER_CHANNELS)].amin(dim=1).clamp(*GRASP_RANGE)
+
+
+def grasp_bins(raw_trace: Tensor, centers: Tensor) -> Tensor:
+    """(B, 2 * n): each gripper's most-closed value over the (B, T, D) trace on Gaussian bins at ``centers``.
+
+    Each gripper's n bins sum to ~1 (the bin width is the spacing of ``centers``).
+    """
+    closed = most_closed(raw_trace)  # (B, 2)
+    width = centers[1] - centers[0]
+    bins = torch.exp(-0.5 * ((closed[..., None] - centers) / width) ** 2)  # (B, 2, n)
+    return (bins / bins.sum(dim=-1, keepdim=True).clamp_min(1e-6)).flatten(1)
 
 
 class TraceProbe(nn.Module):
@@ -103,11 +111,6 @@ class TraceProbe(nn.Module):
         support = torch.ones(A, len(GRIPPER_CHANNELS), SUPPORT_BINS, dtype=torch.bool)
         self.register_buffer("grasp_support", support)  # (A, 2, bins)
         self.register_buffer("support_centers", torch.linspace(*GRASP_RANGE, SUPPORT_BINS), persistent=False)
-
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
-        # Probes saved before the grasp guard existed: every grasp supported (they answer as they did).
-        state_dict.setdefault(prefix + "grasp_support", torch.ones_like(self.grasp_support))
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def supported(self, raw_trace: Tensor, action: Tensor) -> Tensor:
         """(B,) whether both grippers' most-closed values lie near training grasps of the action."""
@@ -254,17 +257,6 @@ def _cv_accuracy(
         w, b = _softmax_regression(x[~held], y[~held], n_classes, l2, iters, lr)
         right += int(((x[held] @ w + b).argmax(dim=1) == y[held]).sum())
     return right / len(y)
-
-
-def fit_trace_probes(
-    model: nn.Module, traces: Tensor, tags: Sequence[str | Mapping[str, str]]
-) -> dict[str, dict[str, float]] | None:
-    """Fit every ``TraceProbe`` inside ``model``; the last one's report, or None if it has none."""
-    report = None
-    for m in model.modules():
-        if isinstance(m, TraceProbe):
-            report = m.fit(traces, tags)
-    return report
 
 
 def format_probe_report(report: Mapping[str, Mapping[str, float]]) -> str:

@@ -1,0 +1,169 @@
+"""Building blocks of the thesis captioner: additive attention (eq. 3.4-3.8) and the two encoders (3.2, 3.3).
+
+``Captioner`` (``network.py``) composes them; each is a plain ``nn.Module``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS
+from robodesc.models.backbones import SmallCNN
+from robodesc.models.captioner.configuration_captioner import Backbone, CaptionerConfig
+from robodesc.models.normalize import JointNormalizer
+
+
+class AdditiveAttention(nn.Module):
+    """Bahdanau attention of a query over a set (eq. 3.4-3.7).
+
+    ``weights = softmax(W_v tanh(q W_q + b_q + K) + b_v)`` with ``K = X W_k + b_k`` precomputed by
+    ``project_keys``; the context is ``weights . X``.
+
+    Args:
+        hidden: Width of query, keys and values.
+    """
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.query_proj = nn.Linear(hidden, hidden)  # W_q, b_q
+        self.key_proj = nn.Linear(hidden, hidden)  # W_k, b_k
+        self.score = nn.Linear(hidden, 1)  # W_v, b_v
+
+    def project_keys(self, values: Tensor) -> Tensor:
+        """(B, N, H) values -> (B, N, H) keys; call once per sequence."""
+        return self.key_proj(values)
+
+    def forward(self, query: Tensor, keys: Tensor, values: Tensor) -> tuple[Tensor, Tensor]:
+        """Attend.
+
+        Args:
+            query: (B, H) decoder state.
+            keys: (B, N, H) output of ``project_keys``.
+            values: (B, N, H) the encoded set.
+
+        Returns:
+            Context (B, H) and attention weights (B, N).
+        """
+        energy = self.score(torch.tanh(self.query_proj(query).unsqueeze(1) + keys)).squeeze(-1)  # (B, N)
+        weights = energy.softmax(dim=-1)
+        context = torch.bmm(weights.unsqueeze(1), values).squeeze(1)  # (B, H)
+        return context, weights
+
+
+class ContextSelfAttention(nn.Module):
+    """Additive self-attention over the set of context vectors ``{C_i, C_j}`` (eq. 3.8).
+
+    Each element is both query and key of itself:
+    ``e_n = W_v tanh(c_n W_q + b_q + c_n W_k + b_k) + b_v``, ``C_final = softmax_n(e) . [C_i, C_j]``.
+    (W_q and W_k could be merged into one matrix; they are kept separate to match the thesis' equation.)
+
+    Args:
+        hidden: Width of the context vectors.
+    """
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.query_proj = nn.Linear(hidden, hidden)
+        self.key_proj = nn.Linear(hidden, hidden)
+        self.score = nn.Linear(hidden, 1)
+
+    def forward(self, contexts: Tensor) -> tuple[Tensor, Tensor]:
+        """Pool the context set.
+
+        Args:
+            contexts: (B, M, H), M = 2 (image context, joint context).
+
+        Returns:
+            C_final (B, H) and the weights over the M contexts (B, M).
+        """
+        energy = self.score(torch.tanh(self.query_proj(contexts) + self.key_proj(contexts))).squeeze(
+            -1
+        )  # (B, M)
+        weights = energy.softmax(dim=-1)
+        return torch.bmm(weights.unsqueeze(1), contexts).squeeze(1), weights  # (B, H), (B, M)
+
+
+class ImageEncoder(nn.Module):
+    """Region features -> image embedding I_e = ReLU(I_final W_image + b_image) (eq. 3.2).
+
+    With ``backbone == "cnn"`` it owns a ``SmallCNN`` that first turns raw frames into regions.
+
+    Args:
+        config: The captioner config.
+    """
+
+    def __init__(self, config: CaptionerConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.cnn = (
+            SmallCNN(config.cnn_channels, config.region_grid) if config.backbone == Backbone.CNN else None
+        )
+        self.proj = nn.Linear(config.feature_dim, config.hidden)
+        self.dropout = nn.Dropout(config.dropout)
+
+    def forward(self, batch: dict[str, Tensor]) -> Tensor:
+        """Return I_e, (B, R, H), R = start-image regions followed by end-image regions."""
+        cfg = self.config
+        if self.cnn is not None:
+            images = batch[BATCH_IMAGES]  # (B, n_images, 3, S, S)
+            expected = (cfg.n_images, 3, cfg.image_size, cfg.image_size)
+            if images.dim() != 5 or tuple(images.shape[1:]) != expected:
+                raise ValueError(
+                    f"`{BATCH_IMAGES}` must be (B, {', '.join(map(str, expected))}). "
+                    f"Got {tuple(images.shape)}."
+                )
+            B = images.shape[0]
+            regions = self.cnn(images.flatten(0, 1))  # (B * n_images, grid*grid, C)
+            regions = regions.reshape(B, cfg.n_regions, -1)  # (B, R, C)
+        else:
+            regions = batch[BATCH_REGIONS]  # (B, R, F)
+            if regions.dim() != 3 or tuple(regions.shape[1:]) != (cfg.n_regions, cfg.feature_dim):
+                raise ValueError(
+                    f"`{BATCH_REGIONS}` must be (B, {cfg.n_regions}, {cfg.feature_dim}). "
+                    f"Got {tuple(regions.shape)}."
+                )
+        return self.dropout(F.relu(self.proj(regions)))  # (B, R, H)
+
+
+class JointEncoder(nn.Module):
+    """Joint trace -> (J_e, J_hidden) = GRU(ReLU(J W_joint + b_joint)) (eq. 3.3).
+
+    J is the trace standardised with the training set's statistics (``JointNormalizer``).
+
+    Args:
+        config: The captioner config.
+    """
+
+    def __init__(self, config: CaptionerConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.norm = JointNormalizer(config.n_joint_steps, config.joint_dim)
+        self.proj = nn.Linear(config.joint_dim, config.hidden)
+        self.dropout = nn.Dropout(config.dropout)
+        self.gru = nn.GRU(config.hidden, config.hidden, batch_first=True)
+        n_flat = config.n_joint_steps * config.joint_dim
+        self.summary = nn.Linear(n_flat, config.hidden) if config.trace_summary else None
+
+    def forward(self, joints: Tensor) -> tuple[Tensor, Tensor]:
+        """Encode (B, T, 14) joints into J_e (B, T, H) and J_hidden (B, H)."""
+        cfg = self.config
+        if joints.dim() != 3 or tuple(joints.shape[1:]) != (cfg.n_joint_steps, cfg.joint_dim):
+            raise ValueError(
+                f"`{BATCH_JOINTS}` must be (B, {cfg.n_joint_steps}, {cfg.joint_dim}). "
+                f"Got {tuple(joints.shape)}."
+            )
+        z = self.norm(joints)  # (B, T, D)
+        x = self.dropout(F.relu(self.proj(z)))  # (B, T, H)
+        outputs, last = self.gru(x)  # (B, T, H), (1, B, H)
+        last = last.squeeze(0)  # (B, H)
+        if cfg.joint_max_pool:
+            pooled = outputs.max(dim=1).values  # (B, H)
+            outputs = torch.cat([outputs, pooled[:, None]], dim=1)  # (B, T+1, H)
+            last = last + pooled
+        if self.summary is not None:
+            summary = self.dropout(torch.tanh(self.summary(z.flatten(1))))  # (B, H)
+            outputs = torch.cat([outputs, summary[:, None]], dim=1)  # (B, T+1 or T+2, H)
+            last = last + summary
+        return outputs, last  # (B, T(+2), H), (B, H)
