@@ -113,8 +113,7 @@ class CaptionGeneration:
         """The longest ``max_len`` the decoder can produce (a positional table's size), or None."""
         return None
 
-    # ------------------------------------------------------------------------------------------ loss
-
+    # ------------------------------------------------------------------------------------------ decoding
     @torch.no_grad()
     def generate_ids(
         self,

@@ -1,7 +1,9 @@
 """Session fixtures of the captioner tests: datasets made by the recorder itself, and a tiny trained model.
 
 The environment (offline hub, private HF caches, MUJOCO_GL=egl, one thread) is set in tests/conftest.py
-before anything imports mujoco or huggingface_hub.
+before anything imports mujoco or huggingface_hub. ``recorded`` steps MuJoCo (the recorder), so every test
+that uses it, directly or through the fixtures below, is a ``sim`` test; a test that uses
+``trained_checkpoint`` waits for a training loop and is marked ``slow`` here.
 """
 
 from __future__ import annotations
@@ -13,9 +15,18 @@ from pathlib import Path
 import pytest
 import torch
 
+# Fixtures that train a model before the test runs: their tests are slow.
+TRAINING_FIXTURES = frozenset({"trained_checkpoint"})
 # Tiny model: trains in well under a second per step on one thread.
 TINY_MODEL = {"hidden": 32, "embed_dim": 16, "n_joint_steps": 16, "dropout": 0.2}
 TINY_CNN = (8, 8, 16, 16)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark ``slow`` the tests that use a fixture of ``TRAINING_FIXTURES``."""
+    for item in items:
+        if TRAINING_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
 
 
 @dataclass(frozen=True)

@@ -2,9 +2,11 @@
 
 import json
 
+import pytest
 import yaml
 
 
+@pytest.mark.slow  # a training loop
 def test_demo_trains_evaluates_and_renders_the_model_card(recorded, tmp_path):
     from dataset_builder.record import RecordConfig
     from robodesc.demo import DemoConfig, train_and_evaluate

@@ -178,6 +178,7 @@ def test_cli_flags_and_bad_dataset(trained_checkpoint, recorded, tmp_path, caplo
     assert rc == 2 and "nowhere" in caplog.text
 
 
+@pytest.mark.slow  # a training loop
 def test_control_only_model_has_no_attention_figure(tiny_config, tiny_model, recorded, tmp_path):
     from robodesc.train import train
 

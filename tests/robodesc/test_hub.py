@@ -156,6 +156,7 @@ def test_refusals_send_nothing(trained_checkpoint, fake_hub, monkeypatch, tmp_pa
     assert fake_hub.requests == []
 
 
+@pytest.mark.slow  # a training loop
 def test_training_and_evaluation_never_upload(tiny_config, fake_hub, recorded, tmp_path):
     from robodesc.train import train
 

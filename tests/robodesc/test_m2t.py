@@ -248,6 +248,7 @@ def test_incremental_decoding_equals_full_recompute():
 
 
 @pytest.mark.parametrize("modality", ["image", "both"])
+@pytest.mark.slow  # a training loop
 def test_overfit_four_examples_then_decode_them(modality):
     config = small_config(modality=modality, d_model=64, d_ff=128, dropout=0.1)
     torch.manual_seed(0)
@@ -302,6 +303,7 @@ def test_stochastic_forward_variance_comes_from_dropout():
 
 
 # -------------------------------------------------------------------------------------- train / evaluate
+@pytest.mark.slow  # a training loop
 def test_train_and_evaluate_cli_run_the_m2t(recorded, tmp_path):
     from robodesc.evaluate import main as evaluate_main
     from robodesc.train import main as train_main

@@ -287,6 +287,7 @@ def _overfit(config, steps=300):
 @pytest.mark.parametrize(
     ("modality", "backbone"), [("both", "efficientnet_lite0"), ("image", "cnn"), ("control", "cnn")]
 )
+@pytest.mark.slow  # a training loop
 def test_overfit_four_examples_then_decode_them(modality, backbone):
     # Default width (hidden 256, embedding 256, dropout 0.2); a short joint trace keeps it fast.
     config = CaptionerConfig(

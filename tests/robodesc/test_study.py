@@ -103,6 +103,7 @@ def test_the_thesis_tables_render_beside_ours_in_column_order():
         assert md.count("– (") == len(table) * (len(TAG_METRIC_KEYS) - (table is THESIS_TABLE_4_2))
 
 
+@pytest.mark.slow  # a training loop
 def test_comparison_trains_five_rows_and_tabulates_them(comparison):
     table = json.loads((comparison / "comparison.json").read_text())
     assert list(table["rows"]) == list(ROWS) and table["scale"]["size"] == "tiny"
@@ -127,6 +128,7 @@ def test_comparison_trains_five_rows_and_tabulates_them(comparison):
     assert train_cfg["model"]["hidden"] == 32
 
 
+@pytest.mark.slow  # a training loop
 def test_recorded_command_reproduces_the_config(comparison, recorded):
     table = json.loads((comparison / "comparison.json").read_text())
     args = shlex.split(table["command"])
@@ -136,6 +138,7 @@ def test_recorded_command_reproduces_the_config(comparison, recorded):
     assert cfg.train.episodes is None and cfg.scale.episodes == 3 and cfg.caption_metrics is False
 
 
+@pytest.mark.slow  # a training loop
 def test_finished_rows_are_reused_not_retrained(comparison, recorded):
     results = comparison / "rows" / "ours_image" / "eval" / "results.json"
     before = results.stat().st_mtime_ns
@@ -158,6 +161,7 @@ def test_finished_rows_are_reused_not_retrained(comparison, recorded):
     assert main(_tiny(recorded, comparison)) == 0  # restore the full table for the other tests
 
 
+@pytest.mark.slow  # a training loop
 def test_generalization_evaluates_the_best_row_on_given_sets(comparison, recorded, tmp_path):
     best = json.loads((comparison / "comparison.json").read_text())
     args = [

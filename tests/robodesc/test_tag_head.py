@@ -162,6 +162,7 @@ def _train_heads(model: CaptionerModel, batch_of, steps: int) -> None:
     model.eval()
 
 
+@pytest.mark.slow  # a training loop
 def test_heads_learn_a_tag_that_only_the_joints_carry():
     """Quantity is encoded in the sign of one joint; the head must learn it (and not from the words)."""
     torch.manual_seed(0)

@@ -30,6 +30,7 @@ def _assert_same_tensors(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor])
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=lambda m, k=k: f"{k}: {m}")
 
 
+@pytest.mark.slow  # a training loop
 def test_train_writes_loadable_checkpoints(tiny_config, tiny_model, tmp_path):
     result = train(tiny_config(tmp_path / "run"))
     assert result.step == 4 and math.isfinite(result.train_loss)
@@ -68,6 +69,7 @@ def test_train_writes_loadable_checkpoints(tiny_config, tiny_model, tmp_path):
     ("modality", "backbone"),
     [("control", "efficientnet_lite0"), ("image", "efficientnet_lite0"), ("both", "cnn")],
 )
+@pytest.mark.slow  # a training loop
 def test_every_modality_trains(tiny_config, tiny_model, tmp_path, modality, backbone):
     model = tiny_model(modality=modality, backbone=backbone)
     result = train(tiny_config(tmp_path / "run", model=model, steps=2, eval_every=0))
@@ -76,6 +78,7 @@ def test_every_modality_trains(tiny_config, tiny_model, tmp_path, modality, back
     assert math.isfinite(result.train_loss)
 
 
+@pytest.mark.slow  # a training loop
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_config, tmp_path):
     # 20 samples / batch 4 = 5 steps per epoch: the resumed half crosses an epoch boundary.
     straight = train(tiny_config(tmp_path / "a", steps=8, save_every=4, eval_every=4))
@@ -100,6 +103,7 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_config, tmp_
     _assert_same_tensors(_weights(full.checkpoint), _weights(extended.checkpoint))
 
 
+@pytest.mark.slow  # a training loop
 def test_resume_is_refused_when_it_cannot_match(tiny_config, tiny_model, recorded, tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         train(tiny_config(tmp_path / "fresh", resume=True))
@@ -114,27 +118,29 @@ def test_resume_is_refused_when_it_cannot_match(tiny_config, tiny_model, recorde
         train(tiny_config(tmp_path / "run", steps=4, model=wider, resume=True))
 
 
-def test_bad_dataset_is_named(tiny_config, tmp_path):
+def test_bad_dataset_is_named(tmp_path):
     from robodesc.data import DatasetFormatError
 
+    cfg = TrainConfig(dataset=DatasetConfig(root=str(tmp_path / "nowhere")), output_dir=str(tmp_path / "run"))
     with pytest.raises(DatasetFormatError, match="nowhere"):
-        train(tiny_config(tmp_path / "run", dataset=DatasetConfig(root=str(tmp_path / "nowhere"))))
+        train(cfg)
 
 
-def test_config_checks_name_the_field(recorded):
-    data = DatasetConfig(root=str(recorded.train))
+def test_config_checks_name_the_field(tmp_path):
+    data = DatasetConfig(root=str(tmp_path))
     for field, value in (("batch_size", 0), ("lr_schedule", "linear"), ("val_fraction", 1.5), ("steps", 0)):
         with pytest.raises(ValueError, match=field):
             TrainConfig(dataset=data, **{field: value})
 
 
-def test_lr_schedule(recorded):
-    cfg = TrainConfig(dataset=DatasetConfig(root=str(recorded.train)), lr=1e-3, min_lr=1e-5, warmup_steps=10)
+def test_lr_schedule(tmp_path):
+    cfg = TrainConfig(dataset=DatasetConfig(root=str(tmp_path)), lr=1e-3, min_lr=1e-5, warmup_steps=10)
     assert get_lr(0, cfg, 100) == pytest.approx(1e-4) and get_lr(9, cfg, 100) == pytest.approx(1e-3)
     assert get_lr(10, cfg, 100) == pytest.approx(1e-3) and get_lr(100, cfg, 100) == pytest.approx(1e-5)
     assert 1e-5 < get_lr(55, cfg, 100) < 1e-3
 
 
+@pytest.mark.slow  # a training loop
 def test_cli_flags(recorded, tmp_path):
     out = tmp_path / "cli"
     rc = main(
