@@ -18,6 +18,10 @@ the standard episode of that seed):
   heading and the expert's approach turns with it (`TaskBase.sample` reads it): the top-down wrist angle
   (Pick, Exchange, the Twist lid, the Open knob), the side-grasp direction (Twist holder, Pour), and the
   lid's placement direction (Open, by half the angle: the direction tag needs it near left/right).
+
+Validation conditions: an episode of the val split (its seed's block, `dataset_builder.seeding`) draws from
+ranges of its own (`VAL_LIGHT_*`, `VAL_MOTION_YAW`, the variants `VAL_VARIANT_NAMES`), so that choices made
+on a validation condition are never made on the ranges a generalization test set was drawn from.
 """
 
 from __future__ import annotations
@@ -26,10 +30,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dataset_builder import seeding
 from dataset_builder.language.schema import GraspObject, Task
 from dataset_builder.tasks.base import Choices
 from dataset_builder.world.sim import Lighting
-from dataset_builder.world.variants import VARIANT_NAMES
+from dataset_builder.world.variants import PROPORTIONS, VAL_PROPORTIONS, VAL_VARIANT_NAMES, VARIANT_NAMES
 
 STANDARD = "standard"
 COGENT = "cogent_action"
@@ -86,6 +91,11 @@ LIGHT_INTENSITY = (0.5, 1.6)
 LIGHT_AMBIENT = (0.0, 0.3)
 # Motion variation: yaw offset magnitude (rad), either sign. At least 10 deg so every episode differs.
 MOTION_YAW = (np.deg2rad(10.0), np.deg2rad(40.0))
+# The val split's ranges (module docstring).
+VAL_LIGHT_TINT = (0.45, 0.95)
+VAL_LIGHT_INTENSITY = (0.55, 1.45)
+VAL_LIGHT_AMBIENT = (0.05, 0.25)
+VAL_MOTION_YAW = (np.deg2rad(5.0), np.deg2rad(30.0))
 
 
 @dataclass(frozen=True)
@@ -116,14 +126,41 @@ def draw_perturbation(condition: str, seed: int) -> Perturbation:
     if condition in (STANDARD, COGENT):
         return Perturbation(condition=condition)
     rng = np.random.default_rng([seed, 1])
+    val = 0 <= seed < seeding.SEED_LIMIT and seeding.block_of(seed)[0] == "val"
     if condition == LIGHTING:
+        tint, intensity, ambient = (
+            (VAL_LIGHT_TINT, VAL_LIGHT_INTENSITY, VAL_LIGHT_AMBIENT)
+            if val
+            else (LIGHT_TINT, LIGHT_INTENSITY, LIGHT_AMBIENT)
+        )
         light = Lighting(
-            color=tuple(float(c) for c in rng.uniform(*LIGHT_TINT, 3)),
-            intensity=float(rng.uniform(*LIGHT_INTENSITY)),
-            ambient=float(rng.uniform(*LIGHT_AMBIENT)),
+            color=tuple(float(c) for c in rng.uniform(*tint, 3)),
+            intensity=float(rng.uniform(*intensity)),
+            ambient=float(rng.uniform(*ambient)),
         )
         return Perturbation(condition=condition, light=light)
     if condition == OBJECT_VARIATION:
-        return Perturbation(condition=condition, variant=VARIANT_NAMES[int(rng.integers(len(VARIANT_NAMES)))])
+        names = VAL_VARIANT_NAMES if val else VARIANT_NAMES
+        return Perturbation(condition=condition, variant=names[int(rng.integers(len(names)))])
     sign = (-1.0, 1.0)[int(rng.integers(2))]
-    return Perturbation(condition=condition, yaw=sign * float(rng.uniform(*MOTION_YAW)))
+    return Perturbation(
+        condition=condition, yaw=sign * float(rng.uniform(*(VAL_MOTION_YAW if val else MOTION_YAW)))
+    )
+
+
+def describe(condition: str, split: str) -> dict:
+    """The condition and the ranges its episodes of `split` are drawn from (for the provenance)."""
+    val = split == "val"
+    tint, intensity, ambient = (
+        (VAL_LIGHT_TINT, VAL_LIGHT_INTENSITY, VAL_LIGHT_AMBIENT)
+        if val
+        else (LIGHT_TINT, LIGHT_INTENSITY, LIGHT_AMBIENT)
+    )
+    return {
+        "name": check_condition(condition),
+        "held_out_pairs": [[t.value, o.value] for t, o in COGENT_ACTION],
+        "perturbation_rng": "numpy.random.default_rng([episode_seed, 1])",
+        "lighting": {"tint": tint, "intensity": intensity, "ambient": ambient},
+        "object_variants": {k: vars(v) for k, v in (VAL_PROPORTIONS if val else PROPORTIONS).items()},
+        "motion_yaw_deg": [float(np.rad2deg(a)) for a in (VAL_MOTION_YAW if val else MOTION_YAW)],
+    }

@@ -418,7 +418,6 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
     from dataset_builder import conditions as C
     from dataset_builder.tasks.base import JITTER, LOCATION_XY
     from dataset_builder.world import sim
-    from dataset_builder.world.variants import PROPORTIONS
 
     def version(pkg: str) -> str:
         try:
@@ -440,14 +439,7 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
             "location_jitter": JITTER,
             "pour_particles": _pour_particles(cfg),
         },
-        "condition": {
-            "name": cfg.condition,
-            "held_out_pairs": [[t.value, o.value] for t, o in C.COGENT_ACTION],
-            "perturbation_rng": "numpy.random.default_rng([episode_seed, 1])",
-            "lighting": {"tint": C.LIGHT_TINT, "intensity": C.LIGHT_INTENSITY, "ambient": C.LIGHT_AMBIENT},
-            "object_variants": {k: vars(v) for k, v in PROPORTIONS.items()},
-            "motion_yaw_deg": [float(np.rad2deg(a)) for a in C.MOTION_YAW],
-        },
+        "condition": C.describe(cfg.condition, cfg.split),
         "episodes_done": episodes_done,
         "next_slot": next_slot,
         "python": sys.version.split()[0],

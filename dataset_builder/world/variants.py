@@ -62,6 +62,14 @@ PROPORTIONS: dict[str, Proportions] = {
     "tall": Proportions(0.95, 1.22, 1.00, 1.40, 0.95, 1.15, 1.00, 1.20),
     "short": Proportions(1.08, 0.85, 1.06, 0.75, 1.05, 0.92, 1.05, 0.85),
 }
+# The validation split's variants: other proportions than the test sets' (`PROPORTIONS`), so that choices
+# made on object variation are never made on the variants a test set shows.
+VAL_PROPORTIONS: dict[str, Proportions] = {
+    "broad": Proportions(1.10, 0.95, 1.08, 0.88, 1.06, 0.97, 1.05, 0.95),
+    "slim": Proportions(0.92, 1.06, 0.94, 1.15, 0.93, 1.05, 0.95, 1.08),
+    "lanky": Proportions(0.97, 1.14, 0.97, 1.25, 0.97, 1.08, 0.98, 1.12),
+    "squat": Proportions(1.04, 0.90, 1.03, 0.82, 1.03, 0.95, 1.03, 0.92),
+}
 
 
 def _clip(x: float, lo_hi: tuple[float, float]) -> float:
@@ -96,8 +104,11 @@ def make_variant(name: str, p: Proportions) -> SceneShapes:
     return SceneShapes(name=name, grasp=grasp, bowls=bowls, jar=jar, pan=pan)
 
 
-VARIANTS: dict[str, SceneShapes] = {name: make_variant(name, p) for name, p in PROPORTIONS.items()}
-VARIANT_NAMES = tuple(VARIANTS)
+VARIANTS: dict[str, SceneShapes] = {
+    name: make_variant(name, p) for name, p in (PROPORTIONS | VAL_PROPORTIONS).items()
+}
+VARIANT_NAMES = tuple(PROPORTIONS)  # the variants of the train and test splits' object-variation sets
+VAL_VARIANT_NAMES = tuple(VAL_PROPORTIONS)
 
 
 def shapes_of(variant: str) -> SceneShapes:
@@ -105,5 +116,5 @@ def shapes_of(variant: str) -> SceneShapes:
     if variant == "standard":
         return SceneShapes()
     if variant not in VARIANTS:
-        raise ValueError(f"unknown object variant {variant!r}; valid: {['standard', *VARIANT_NAMES]}")
+        raise ValueError(f"unknown object variant {variant!r}; valid: {['standard', *VARIANTS]}")
     return VARIANTS[variant]
