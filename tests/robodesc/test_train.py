@@ -199,7 +199,10 @@ def test_accelerate_launch_two_cpu_processes(recorded, tmp_path):
         "--save_every=3",
         "--progress=false",
     ]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    # the processes import the code under test, wherever the installed package points
+    repo = Path(__file__).resolve().parents[2]
+    path = os.pathsep.join(filter(None, [str(repo), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": path}
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-4000:]
     ckpt = out / "checkpoints" / "000003"
