@@ -78,10 +78,18 @@ def _full_index(index: EpisodeIndex) -> EpisodeIndex:
     return index if index.config.episodes is None else index.with_episodes(None)
 
 
-def _load_or_build(
-    index: EpisodeIndex, name: str, key: str, build: Callable[[EpisodeIndex, bool], Tensor], progress: bool
-) -> tuple[Tensor, list[int]]:
-    """Return ``key`` of the cache file for the selected episodes, building the file if needed."""
+def load_or_build(
+    index: EpisodeIndex,
+    name: str,
+    key: str | None,
+    build: Callable[[EpisodeIndex, bool], Tensor | dict[str, Tensor]],
+    progress: bool,
+) -> dict[str, Tensor]:
+    """The cache file's tensors of the full dataset, building the file if needed.
+
+    ``build`` gives one tensor (stored under ``key``) or, with ``key=None``, a dict of tensors whose first
+    dimension runs over every episode of the dataset. Returns them with ``episode_index`` beside.
+    """
     path = cache_path(index, name)
     full = _full_index(index)
     if path.is_file():
@@ -90,7 +98,9 @@ def _load_or_build(
     else:
         logger.info("Building %s cache for %d episodes of %s", name, len(full), index.config.name)
         values = build(full, progress)
-        data = {key: values, "episode_index": torch.tensor(full.episode_ids, dtype=torch.int64)}
+        data = (values if key is None else {key: values}) | {
+            "episode_index": torch.tensor(full.episode_ids, dtype=torch.int64)
+        }
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -100,12 +110,25 @@ def _load_or_build(
             logger.info("Wrote %s", path)
         except OSError as e:  # read-only dataset folder: keep the features in memory only
             logger.warning("Could not write the cache %s (%s); set `cache_dir` to keep it.", path, e)
+    return data
+
+
+def cache_rows(data: dict[str, Tensor], index: EpisodeIndex, name: str = "cache") -> Tensor:
+    """Rows of a cache's tensors that hold ``index``'s selected episodes, in its order.
+
+    Raises:
+        RuntimeError: The cache lacks a selected episode.
+    """
     position = {int(e): p for p, e in enumerate(data["episode_index"].tolist())}
     missing = [e for e in index.episode_ids if e not in position]
     if missing:
-        raise RuntimeError(f"Cache {path} lacks episodes {missing[:5]}; delete it to rebuild.")
-    rows = torch.tensor([position[e] for e in index.episode_ids])
-    return data[key].index_select(0, rows), index.episode_ids
+        raise RuntimeError(f"The {name} cache lacks episodes {missing[:5]}; delete it to rebuild.")
+    return torch.tensor([position[e] for e in index.episode_ids], dtype=torch.long)
+
+
+def _selected(index: EpisodeIndex, name: str, key: str, build, progress: bool) -> Tensor:
+    data = load_or_build(index, name, key, build, progress)
+    return data[key].index_select(0, cache_rows(data, index, name))
 
 
 def load_frames(index: EpisodeIndex, size: int | None = None, progress: bool = True) -> Tensor:
@@ -125,8 +148,7 @@ def load_frames(index: EpisodeIndex, size: int | None = None, progress: bool = T
         return torch.stack([_episode_frames(full, i, size) for i in bar])
 
     side = size or int(index.features[OBS_IMAGE]["shape"][0])
-    frames, _ = _load_or_build(index, f"frames_{side}px", "frames", build, progress)
-    return frames
+    return _selected(index, f"frames_{side}px", "frames", build, progress)
 
 
 def load_regions(
@@ -158,5 +180,4 @@ def load_regions(
             out.append(regions.reshape(-1, 2 * net.n_regions, net.out_dim).half())  # (b, 50, 1280)
         return torch.cat(out)
 
-    regions, _ = _load_or_build(index, f"efficientnet_lite0_{image_size}px", "regions", build, progress)
-    return regions
+    return _selected(index, f"efficientnet_lite0_{image_size}px", "regions", build, progress)
