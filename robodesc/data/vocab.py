@@ -1,8 +1,8 @@
 """Word vocabulary of the captioner, built from the training captions and saved as ``tokenizer.json``.
 
 Tokenization is deliberately simple and fixed: lowercase, then the words matched by ``TOKEN_PATTERN``
-(letters/digits, with inner apostrophes kept, e.g. ``robot's``); every other character, punctuation
-included, is dropped. The template captions use about 90 words, so no sub-word scheme is needed.
+(letters/digits, with inner apostrophes kept, e.g. ``robot's``, and open slots such as ``<object>``);
+every other character, punctuation included, is dropped. The template captions use about 90 words, so no sub-word scheme is needed.
 
 Special tokens have fixed ids so that models can rely on them without a vocabulary at hand::
 
@@ -30,7 +30,8 @@ PAD_TOKEN, SOS_TOKEN, EOS_TOKEN, UNK_TOKEN = "<pad>", "<sos>", "<eos>", "<unk>"
 SPECIAL_TOKENS = (PAD_TOKEN, SOS_TOKEN, EOS_TOKEN, UNK_TOKEN)
 PAD_ID, SOS_ID, EOS_ID, UNK_ID = 0, 1, 2, 3
 
-TOKEN_PATTERN = r"[a-z0-9]+(?:'[a-z0-9]+)*"
+# Words, and the open slots of delexicalized sentences (`<object>`, `dataset_builder.language.roles`).
+TOKEN_PATTERN = r"<[a-z0-9_]+>|[a-z0-9]+(?:'[a-z0-9]+)*"
 _TOKEN_RE = re.compile(TOKEN_PATTERN)
 
 # Written into tokenizer.json so that a foreign file (e.g. a Hugging Face tokenizers file) is refused.
