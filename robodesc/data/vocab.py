@@ -2,7 +2,8 @@
 
 Tokenization is deliberately simple and fixed: lowercase, then the words matched by ``TOKEN_PATTERN``
 (letters/digits, with inner apostrophes kept, e.g. ``robot's``, and open slots such as ``<object>``);
-every other character, punctuation included, is dropped. The template captions use about 90 words, so no sub-word scheme is needed.
+every other character, punctuation included, is dropped. The template captions use about 90 words, so no
+sub-word scheme is needed.
 
 Special tokens have fixed ids so that models can rely on them without a vocabulary at hand::
 
