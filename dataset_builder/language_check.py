@@ -49,13 +49,17 @@ def episode_rows(root: Path) -> dict[int, dict]:
 
 
 def check_lerobot(rows: dict[int, dict], add: Report) -> None:
-    """The routing and camera rules of lerobot, then its `StagingValidator` on the rows staged back."""
+    """The routing and camera rules of lerobot, then its `StagingValidator` on the rows staged back.
+
+    Its warnings count as problems too where an episode has step rows (a plan, memory at subtask
+    changes); an episode recorded with paraphrases only is held to its errors.
+    """
     from lerobot.annotations.steerable_pipeline.reader import EpisodeRecord
     from lerobot.annotations.steerable_pipeline.staging import EpisodeStaging
     from lerobot.annotations.steerable_pipeline.validator import StagingValidator
     from lerobot.datasets.language import column_for_style, validate_camera_field
 
-    records = []
+    records: dict[bool, list] = {True: [], False: []}  # by whether the episode has subtask rows
     stage = Path(tempfile.mkdtemp(prefix="robodesc-check-"))
     try:
         for e, ep in sorted(rows.items()):
@@ -71,11 +75,16 @@ def check_lerobot(rows: dict[int, dict], add: Report) -> None:
             staging.write("plan", ep["persistent"])
             staging.write("vqa", ep["events"])
             n = len(ep["timestamps"])
-            records.append(EpisodeRecord(e, "", tuple(ep["timestamps"]), tuple(range(n)), Path(), 0, n))
-        report = StagingValidator(dataset_camera_keys=(F.OBS_IMAGE,)).validate(records, stage)
+            steps = any(r["style"] == "subtask" for r in ep["persistent"])
+            records[steps].append(
+                EpisodeRecord(e, "", tuple(ep["timestamps"]), tuple(range(n)), Path(), 0, n)
+            )
+        validator = StagingValidator(dataset_camera_keys=(F.OBS_IMAGE,))
+        reports = {steps: validator.validate(recs, stage) for steps, recs in records.items()}
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-    for message in report.errors + report.warnings:
+    messages = reports[True].errors + reports[True].warnings + reports[False].errors
+    for message in messages:
         add(-1, f"lerobot's StagingValidator: {message}")
 
 

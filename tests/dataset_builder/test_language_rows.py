@@ -212,3 +212,21 @@ def test_the_card_lists_the_styles_and_shows_a_frame_with_its_boxes(recorded):
     assert image.shape == (128 * SCALE, 128 * SCALE, 3)
     yellow = (image[..., 0] > 200) & (image[..., 1] > 200) & (image[..., 2] < 80)
     assert yellow.sum() > 100  # the boxes are drawn
+
+
+def test_a_dataset_recorded_without_step_language_still_validates(recorded, tmp_path):
+    """Paraphrases only (a dataset recorded before the steps): nothing else is asked of it."""
+    from dataset_builder.language_check import episode_rows
+    from dataset_builder.validate import validate
+
+    _, root, _ = recorded
+    copy = tmp_path / "ds"
+    shutil.copytree(root, copy)
+    (copy / "meta" / SIDECAR).unlink()
+    write_language_rows(copy)
+    rows = episode_rows(copy)
+    assert all(
+        {r["style"] for r in ep["persistent"]} == {"task_aug"} and not ep["events"] for ep in rows.values()
+    )
+    report = validate(copy, decode_video=False)
+    assert report.ok, report.text()
