@@ -31,13 +31,14 @@ ARCHITECTURES = {
         "to the joint steps, additive self-attention over the two context vectors; a GRU decoder started "
         "from the joint GRU's last state; teacher forcing, beam search. Our additions, each a config field "
         "below (all off in the thesis preset): a linear summary and the max-pool of the joint trace "
-        "(`trace_summary`, `joint_max_pool`); auxiliary tag heads the decoder attends to (`tag_head`), whose "
-        "answers a per-word gate adds to the word logits (`tag_copy`) and whose trace probe has a loss of "
-        "its own (`tag_probe_loss`); all image regions of a training example zeroed at random "
-        "(`image_dropout`); fitted trace probes (`trace_probe`): one softmax regression per task and tag key "
-        "on the standardised trace and the grasp widths, fitted on the training episodes before training, "
-        "which decide at decoding the keys they read at >= `trace_probe_min_accuracy` cross-validated "
-        "accuracy (the words of the key's other values are barred)."
+        "(`trace_summary`, `joint_max_pool`); all image regions of a training example zeroed at random "
+        "(`image_dropout`); and grounding (`grounded`): forward kinematics of the joint trace say where "
+        "each gripper was in the image, so the first grasp gives a crop of the start frame showing the "
+        "held object and the largest turn one showing the bowl; one role head per role (held object and "
+        "colour, bowl and colour, agent, receiver, direction, quantity, action), shared by every task, "
+        "reads those crops (white-balanced against the table, re-lit at random in training: `relight`), "
+        "the trace and the events' geometry; the decoder writes the sentence with its value slots open "
+        "and they are filled with the heads' answers among the values the schema admits for the task."
     ),
     "m2t": (
         "Meshed-Memory Transformer baseline (Cornia et al., CVPR 2020), re-implemented on "
@@ -107,12 +108,10 @@ def card_fields(checkpoint: Path, results: dict, repo_id: str | None = None) -> 
 
 
 def decided_by(results: dict) -> str:
-    """Which tag keys something other than the decoder decided in this evaluation, in words ("" if none)."""
-    probe = (results.get("decoding") or {}).get("trace_probe") or {}
-    pairs = [f"{a}'s {key} ({100 * acc:.1f}%)" for a, keys in probe.items() for key, acc in keys.items()]
-    if not pairs:
-        return ""
-    return "the fitted trace probes decided " + ", ".join(pairs) + " (cross-validated accuracy)"
+    """What filled the sentence's value slots in this evaluation, in words ("" if the decoder wrote them)."""
+    if (results.get("decoding") or {}).get("open_slots"):
+        return "the value slots were filled by the role heads' answers"
+    return ""
 
 
 def eval_results(results: dict, dataset_name: str) -> list:

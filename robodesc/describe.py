@@ -25,8 +25,17 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
-from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS
+from robodesc.constants import (
+    BATCH_GEOMETRY,
+    BATCH_HELD,
+    BATCH_IMAGES,
+    BATCH_JOINTS,
+    BATCH_REGIONS,
+    BATCH_TARGET,
+    BATCH_WHITE,
+)
 from robodesc.data import DatasetConfig, EpisodeIndex, JointSampling, resample_joints
+from robodesc.data.grounding import example_grounding
 from robodesc.evaluate import CheckpointError, load_checkpoint
 from robodesc.models import RobodescModel
 
@@ -44,6 +53,7 @@ class DescribeConfig:
         start_image: First frame (image file), instead of a dataset episode.
         end_image: Last frame (image file).
         joints: Joint trace file: ``.npy`` or ``.csv`` (T rows of 14 values) or ``.json`` (list of lists).
+        fps: Frame rate of the ``joints`` trace (the recorder's default is 5).
         strategy: "beam" or "greedy".
         beam_size: Beam width (default: the model's).
         n_passes: Stochastic forward passes (thesis 500).
@@ -64,6 +74,8 @@ class DescribeConfig:
     end_image: str | None = None
     # Joint trace file (.npy, .csv or .json; T x 14)
     joints: str | None = None
+    # Frame rate of the --joints trace (a dataset episode's own rate is used otherwise)
+    fps: float = 5.0
     # Decoding: beam | greedy
     strategy: str = "beam"
     # Beam width (default: the model's)
@@ -151,15 +163,27 @@ def read_image(path: str | Path) -> Tensor:
         return torch.from_numpy(np.asarray(img.convert("RGB")).copy()).permute(2, 0, 1)
 
 
-def make_inputs(model: RobodescModel, frames: Tensor | None, joints: Tensor, sampling: JointSampling) -> dict:
+def make_inputs(
+    model: RobodescModel, frames: Tensor | None, joints: Tensor, sampling: JointSampling, fps: float
+) -> dict:
     """A batch of one example for ``model`` from raw frames (2, 3, H, W) uint8 and a (T, D) trace.
 
-    Frozen-backbone regions are computed here and rounded through float16, as the dataset cache stores them.
+    Frozen-backbone regions are computed here and rounded through float16, as the dataset cache stores them;
+    a grounded model's grounding (``robodesc.data.grounding``) is computed from the trace and start frame.
     """
     cfg = model.config
     batch = {BATCH_JOINTS: resample_joints(joints, cfg.n_joint_steps, sampling)[None]}  # (1, T, D)
     if (BATCH_REGIONS in cfg.input_keys or BATCH_IMAGES in cfg.input_keys) and frames is None:
         raise ValueError(f"The model reads images ({cfg.input_keys}): give --start_image and --end_image.")
+    if getattr(cfg, "cartesian_trace", False):
+        size = int(frames.shape[-1]) if frames is not None else 128
+        g = example_grounding(joints, None if frames is None else frames[0], fps, size)
+        cart = resample_joints(g["cartesian"], cfg.n_joint_steps, sampling)
+        batch[BATCH_JOINTS] = torch.cat([batch[BATCH_JOINTS], cart[None]], dim=2)  # (1, T, 28)
+        batch[BATCH_GEOMETRY] = g["geometry"][None]
+        if BATCH_HELD in cfg.input_keys:
+            batch[BATCH_HELD], batch[BATCH_TARGET] = g["held"][None], g["target"][None]
+            batch[BATCH_WHITE] = g["white"][None]
     if BATCH_REGIONS in cfg.input_keys:
         from robodesc.models.backbones import EfficientNetLite0Regions
 
@@ -197,21 +221,21 @@ def describe(cfg: DescribeConfig) -> Description:
             )
         i = index.episode_ids.index(cfg.episode)
         frames = index.frames(i) if index.has_video else None
-        joints, reference = index.joints(i), index.tasks[i]
+        joints, reference, fps = index.joints(i), index.tasks[i], index.fps
     else:
         if cfg.joints is None:
             raise ValueError("Describing files needs --joints=FILE (a (T, 14) trace).")
-        joints = read_joints(cfg.joints)
+        joints, fps = read_joints(cfg.joints), cfg.fps
         frames = None
         if cfg.start_image is not None and cfg.end_image is not None:
             frames = torch.stack([read_image(cfg.start_image), read_image(cfg.end_image)])
-    batch = {k: v.to(cfg.device) for k, v in make_inputs(model, frames, joints, sampling).items()}
+    batch = {k: v.to(cfg.device) for k, v in make_inputs(model, frames, joints, sampling, fps).items()}
     gen = model.generate_ids(batch, strategy=cfg.strategy, beam_size=cfg.beam_size)
     torch.manual_seed(cfg.seed)
     sfp = model.stochastic_forward(batch, n_passes=cfg.n_passes, tokens=gen.tokens)
     n = int(sfp.mask[0].sum())
     return Description(
-        sentence=model.vocab.decode(gen.tokens[0].tolist()),
+        sentence=model.finish_sentences([model.vocab.decode(gen.tokens[0].tolist())], batch)[0],
         words=[model.vocab.word_of(int(t)) for t in gen.tokens[0, :n]],
         confidence=sfp.mean_prob[0, :n].tolist(),
         std=sfp.var_prob[0, :n].sqrt().tolist(),

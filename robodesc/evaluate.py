@@ -38,6 +38,7 @@ from robodesc.metrics import TAG_METRIC_KEYS, compute_tag_metrics, per_task_metr
 from robodesc.models import MODELS, RobodescModel
 from robodesc.models.pretrained import CHECKPOINT_FORMAT_KEY, read_checkpoint_config
 from robodesc.predict import predict, predict_tags
+from robodesc.provenance import check_no_leakage
 
 logger = logging.getLogger(__name__)
 
@@ -196,9 +197,8 @@ def eval_dataset(
     ds = CaptionDataset(
         index, DataNeeds.of(model.config), joint_sampling=sampling, per_episode=True, progress=progress
     )
-    unknown = {w for i in range(len(index)) for s in index.captions(i) for w in tokenize(s)} - set(
-        model.vocab.words
-    )
+    sentences = (ds.token_sentence(k) for k in range(len(ds)))  # as the model writes them
+    unknown = {w for s in sentences for w in tokenize(s)} - set(model.vocab.words)
     if unknown:
         logger.warning(
             "Dataset %s uses %d words the model never saw, e.g. %s",
@@ -237,6 +237,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     model, train_config = load_checkpoint(cfg.checkpoint, cfg.device)
     off = sorted(model.check_off(cfg.off))
     dataset = eval_dataset(model, train_config, cfg.dataset, cfg.max_episodes, cfg.progress)
+    check_no_leakage(resolve_checkpoint(cfg.checkpoint), dataset.index)
     predictions = predict(model, dataset, cfg.strategy, cfg.batch_size, cfg.beam_size, cfg.progress, off)
     tags = [dataset.index.tags[i] for i, _ in dataset.samples]
     tag_scores = compute_tag_metrics(predictions, tags)

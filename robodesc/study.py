@@ -1,8 +1,9 @@
 r"""The thesis' result tables, re-run: Table 4.2 (comparison) and Table 4.3 (generalization).
 
-    # Table 4.2: train and evaluate the five rows (M2T, M2T+ctrl, ours control/image/both)
-    python -m robodesc.study comparison --train.root=data/robodesc --test.root=data/robodesc_test \
-        --output_dir=outputs/study --scale.size=cpu --scale.steps=20000
+    # Table 4.2: train the five rows (M2T, M2T+ctrl, ours control/image/both) with 3 seeds each, choose
+    # each checkpoint on val, score it on test
+    python -m robodesc.study comparison --train.root=data/robodesc --val.root=data/robodesc_val \
+        --test.root=data/robodesc_test --output_dir=outputs/study --scale.size=cpu --scale.steps=20000
 
     # Table 4.3: evaluate the best row of the comparison on the generalization sets (any subset)
     python -m robodesc.study generalization --checkpoint=outputs/study/comparison.json \
@@ -17,16 +18,19 @@ r"""The thesis' result tables, re-run: Table 4.2 (comparison) and Table 4.3 (gen
 and caps on the training and evaluation episodes, so the same commands run in the test suite and, at full
 size, on a bigger machine. Layout of ``output_dir``::
 
-    rows/<row>/train/     training output (checkpoints/last is the evaluated model)
-    rows/<row>/eval/      robodesc.evaluate output (results.json, results.md, predictions.jsonl, figures/)
+    rows/<row>/seed<k>/train/      training output (a checkpoint every --scale.select_every steps)
+    rows/<row>/seed<k>/eval_val/   robodesc.evaluate of the checkpoint chosen on val (beam 5), on val
+    rows/<row>/seed<k>/eval_test/  the same checkpoint on test (not for the ablation rows)
     comparison.md/.json   Table 4.2: our numbers beside the thesis'
     generalization/<set>/ robodesc.evaluate output per generalization set
     generalization.md/.json  Table 4.3 likewise
 
-Every row is trained with the same loader, data, steps, seed and decoding (beam 5), and evaluated on the
-last checkpoint (no model selection on the test set). A row whose ``eval/results.json`` exists is reused
-when it was run with the same settings (``rows/<row>/study_row.json``; other settings are refused) unless
-``--rerun=true``, and an interrupted row resumes its training, so a long study can be continued.
+Every row is trained with the same loader, data, steps, seeds and decoding (beam 5). Each seed's model is
+the checkpoint whose greedy validation "All" is highest (ties: the later); it is scored once on val and
+once on test; the best row is the one with the highest mean validation "All". The test split never
+chooses anything. A seed whose results exist is reused when it was run with the same settings
+(``study_row.json``; other settings are refused) unless ``--rerun=true``, and an interrupted seed resumes
+its training, so a long study can be continued.
 """
 
 from __future__ import annotations
@@ -63,6 +67,7 @@ from robodesc.study_report import (
     Row,
     comparison_markdown,
     generalization_markdown,
+    mean_sd,
     write_results_section,
 )
 
@@ -94,8 +99,8 @@ def model_config(row: Row, size: str) -> ModelConfig:
     """The model config of ``row`` at width ``size``."""
     captioner, m2t = SIZES[size]
     if row.model_type == "m2t":
-        return M2TConfig(**{**m2t, "modality": row.modality})
-    return CaptionerConfig(**{**captioner, "modality": row.modality})
+        return M2TConfig(**{**m2t, "modality": row.modality, **dict(row.overrides)})
+    return CaptionerConfig(**{**captioner, "modality": row.modality, **dict(row.overrides)})
 
 
 def capped(dataset: DatasetConfig, n: int | None) -> DatasetConfig:
@@ -114,32 +119,36 @@ def tag_scores(results: dict) -> dict[str, float | None]:
 
 
 # ------------------------------------------------------------------------------------------- commands
-def run_row(key: str, cfg: ComparisonConfig, train_set: DatasetConfig) -> dict:
-    """Train row ``key`` (or reuse its results) and evaluate it on the test set; returns results.json."""
-    from robodesc.evaluate import EvalConfig, evaluate
+def run_seed(key: str, seed: int, cfg: ComparisonConfig, train_set: DatasetConfig) -> dict:
+    """Train row ``key`` with ``seed`` (or reuse it), choose its checkpoint on val, score it.
+
+    Returns:
+        ``{"step": chosen step, "val": results.json on val, "test": results.json on test (or None)}``.
+    """
     from robodesc.train import TrainConfig, train
 
-    row, base = ROWS[key], Path(cfg.output_dir) / "rows" / key
-    results_file, settings_file = base / "eval" / "results.json", base / ROW_SETTINGS_FILE
-    settings = row_settings(cfg)
-    if results_file.is_file() and not cfg.rerun:
+    row, base = ROWS[key], Path(cfg.output_dir) / "rows" / key / f"seed{seed}"
+    done, settings_file = base / "chosen.json", base / ROW_SETTINGS_FILE
+    settings = row_settings(cfg) | {"seed": seed}
+    if done.is_file() and not cfg.rerun:
         saved = json.loads(settings_file.read_text(encoding="utf-8")) if settings_file.is_file() else {}
         changed = sorted(k for k in settings.keys() | saved.keys() if settings.get(k) != saved.get(k))
         if changed:
             raise ValueError(
-                f"Row {key} in {base} was run with other settings ({', '.join(changed)} differ); "
+                f"Row {key} seed {seed} in {base} was run with other settings ({', '.join(changed)} differ); "
                 "pass --rerun=true or choose another --output_dir."
             )
-        logger.info("Row %s: reusing %s", key, results_file)
-        return json.loads(results_file.read_text(encoding="utf-8"))
+        logger.info("Row %s seed %d: reusing %s", key, seed, done)
+        return json.loads(done.read_text(encoding="utf-8"))
     if cfg.rerun and base.exists():
         shutil.rmtree(base)
     resume = (base / "train" / "checkpoints" / "last").is_dir()  # an interrupted run of this row
-    logger.info("Row %s (%s, %s): training %d steps", key, row.label, row.modality, cfg.scale.steps)
+    every = min(cfg.scale.select_every, cfg.scale.steps)
+    logger.info("Row %s (%s) seed %d: training %d steps", key, row.modality, seed, cfg.scale.steps)
     result = train(
         TrainConfig(
             dataset=train_set,
-            val_fraction=0.0,
+            val_dataset=cfg.val,
             model=model_config(row, cfg.scale.size),
             output_dir=str(base / "train"),
             steps=cfg.scale.steps,
@@ -147,9 +156,9 @@ def run_row(key: str, cfg: ComparisonConfig, train_set: DatasetConfig) -> dict:
             lr=cfg.m2t_lr if row.model_type == "m2t" else cfg.lr,
             warmup_steps=cfg.warmup_steps,
             min_lr=min(1e-5, cfg.lr, cfg.m2t_lr),
-            seed=cfg.seed,
-            eval_every=0,
-            save_every=min(cfg.scale.steps, 500),  # an interrupted row resumes from its last save
+            seed=seed,
+            eval_every=every,
+            save_every=every,
             log_every=max(1, cfg.scale.steps // 20),
             num_threads=cfg.num_threads,
             device=cfg.device,
@@ -157,24 +166,48 @@ def run_row(key: str, cfg: ComparisonConfig, train_set: DatasetConfig) -> dict:
             progress=cfg.progress,
         )
     )
-    results = evaluate(
+    step = chosen_step(result.history, result.step)
+    checkpoint = result.checkpoint.parent / f"{step:06d}"
+    scored = {
+        "step": step,
+        "checkpoint": str(checkpoint),
+        "val": evaluate_on(checkpoint, cfg.val, base / "eval_val", cfg, seed),
+        "test": None if row.ablation else evaluate_on(checkpoint, cfg.test, base / "eval_test", cfg, seed),
+    }
+    done.write_text(json.dumps(scored, indent=1) + "\n", encoding="utf-8")
+    settings_file.write_text(json.dumps(settings, indent=2) + "\n", encoding="utf-8")
+    return scored
+
+
+def chosen_step(history: list[dict], last: int) -> int:
+    """The step whose validation "All" is highest (ties: the later one); the last without a history."""
+    if not history:
+        return last
+    return max(history, key=lambda h: (h["all"], h["step"]))["step"]
+
+
+def evaluate_on(
+    checkpoint: Path, dataset: DatasetConfig, out: Path, cfg: ComparisonConfig, seed: int
+) -> dict:
+    """``robodesc.evaluate`` of ``checkpoint`` on ``dataset`` into ``out`` (beam 5); its results.json."""
+    from robodesc.evaluate import EvalConfig, evaluate
+
+    return evaluate(
         EvalConfig(
-            checkpoint=str(result.checkpoint),
-            dataset=cfg.test,
-            output_dir=str(base / "eval"),
+            checkpoint=str(checkpoint),
+            dataset=dataset,
+            output_dir=str(out),
             batch_size=32,
             max_episodes=cfg.scale.eval_episodes,
             caption_metrics=cfg.caption_metrics,
             figures=cfg.figures,
             n_passes=cfg.scale.n_passes,
-            seed=cfg.seed,
+            seed=seed,
             num_threads=cfg.num_threads,
             device=cfg.device,
             progress=cfg.progress,
         )
     )
-    settings_file.write_text(json.dumps(settings, indent=2) + "\n", encoding="utf-8")
-    return results
 
 
 def row_settings(cfg: ComparisonConfig) -> dict:
@@ -190,36 +223,57 @@ def caption_scores(results: dict) -> dict[str, float]:
     return {k: results[k] for k in METRIC_KEYS if k in results}
 
 
+def summarise(key: str, scored: dict[int, dict]) -> dict:
+    """A row of ``comparison.json``: per seed what was chosen, and [mean, sd] over the seeds."""
+    row = ROWS[key]
+
+    def over(split: str, pick) -> dict:
+        runs = [r[split] for r in scored.values() if r[split] is not None]
+        if not runs:
+            return {}
+        keys = {k for r in runs for k in pick(r)}
+        return {k: mean_sd([pick(r).get(k) for r in runs]) for k in sorted(keys)}
+
+    return {
+        "label": row.label,
+        "ctrl": row.ctrl,
+        "img": row.img,
+        "ablation": row.ablation,
+        "model": next(iter(scored.values()))["val"]["model"],
+        "thesis": THESIS_TABLE_4_2.get(key, dict.fromkeys(TAG_METRIC_KEYS)),
+        "val": over("val", tag_scores),
+        "test": over("test", tag_scores),
+        "caption": over("test", caption_scores),
+        "per_task": over("test", lambda r: {t: m.get("all") for t, m in r.get("per_task", {}).items()}),
+        "seeds": {str(s): {"step": r["step"], "checkpoint": r["checkpoint"]} for s, r in scored.items()},
+    }
+
+
 def run_comparison(cfg: ComparisonConfig) -> dict:
-    """Table 4.2: every row of ``cfg.rows``; writes ``comparison.json`` and ``comparison.md``."""
+    """Table 4.2: every row of ``cfg.rows`` x every seed; writes ``comparison.json`` and ``comparison.md``."""
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     train_set = capped(cfg.train, cfg.scale.episodes)
-    rows, n_test = {}, 0
-    for key in cfg.rows or list(ROWS):
-        results = run_row(key, cfg, train_set)
-        row = ROWS[key]
-        n_test = results["n_episodes"]
-        rows[key] = {
-            "label": row.label,
-            "ctrl": row.ctrl,
-            "img": row.img,
-            "model": results["model"],
-            "ours": tag_scores(results),
-            "thesis": THESIS_TABLE_4_2[key],
-            "caption": caption_scores(results),
-            "checkpoint": results["checkpoint"],
-            "per_task": {t: m.get("all") for t, m in results.get("per_task", {}).items()},
-            "results": str(out / "rows" / key / "eval" / "results.json"),
-        }
+    rows, n_val, n_test = {}, None, None
+    for key in cfg.row_keys:
+        scored = {seed: run_seed(key, seed, cfg, train_set) for seed in cfg.seeds}
+        rows[key] = summarise(key, scored)
+        first = next(iter(scored.values()))
+        n_val = first["val"]["n_episodes"]
+        n_test = first["test"]["n_episodes"] if first["test"] is not None else n_test
+    candidates = [k for k in rows if not rows[k]["ablation"]] or list(rows)
     table = {
-        "test": cfg.test.name,
-        "n_test_episodes": n_test,
         "train": cfg.train.name,
+        "val": cfg.val.name,
+        "test": cfg.test.name,
+        "n_train_episodes": len(EpisodeIndex.load(train_set)),
+        "n_val_episodes": n_val,
+        "n_test_episodes": n_test,
+        "seeds": list(cfg.seeds),
         "scale": dataclasses.asdict(cfg.scale),
         "command": command_line("comparison", cfg),
         "rows": rows,
-        "best": max(rows, key=lambda k: rows[k]["ours"]["all"]),
+        "best": max(candidates, key=lambda k: rows[k]["val"]["all"][0]),
     }
     (out / "comparison.json").write_text(json.dumps(table, indent=2) + "\n", encoding="utf-8")
     (out / "comparison.md").write_text(comparison_markdown(table), encoding="utf-8")
@@ -227,52 +281,59 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
     return table
 
 
-def best_checkpoint(path: str) -> str:
-    """``path`` itself, or the checkpoint of the best row when ``path`` is a ``comparison.json``."""
+def best_checkpoints(path: str) -> list[str]:
+    """``[path]``, or each seed's checkpoint of the best row when ``path`` is a ``comparison.json``."""
     if not path.endswith(".json"):
-        return path
+        return [path]
     table = json.loads(Path(path).read_text(encoding="utf-8"))
-    return table["rows"][table["best"]]["checkpoint"]
+    return [s["checkpoint"] for s in table["rows"][table["best"]]["seeds"].values()]
 
 
 def run_generalization(cfg: GeneralizationConfig) -> dict:
-    """Table 4.3: evaluate one checkpoint on each given set; writes ``generalization.json`` and ``.md``."""
+    """Table 4.3: each checkpoint on each given set, mean ± sd; writes ``generalization.json`` and ``.md``."""
     from robodesc.evaluate import EvalConfig, evaluate
 
     out = Path(cfg.output_dir)
-    checkpoint = best_checkpoint(cfg.checkpoint)
+    checkpoints = best_checkpoints(cfg.checkpoint)
     sets, model = {}, ""
     for key, label in GENERALIZATION_NAMES.items():
         dataset = getattr(cfg.sets, key)
         if dataset is None:
             continue
-        results = evaluate(
-            EvalConfig(
-                checkpoint=checkpoint,
-                dataset=dataset,
-                output_dir=str(out / "generalization" / key),
-                batch_size=32,
-                max_episodes=cfg.eval_episodes,
-                caption_metrics=cfg.caption_metrics,
-                figures=cfg.figures,
-                n_passes=cfg.n_passes,
-                num_threads=cfg.num_threads,
-                device=cfg.device,
-                progress=cfg.progress,
+        runs = []
+        for k, checkpoint in enumerate(checkpoints):
+            runs.append(
+                evaluate(
+                    EvalConfig(
+                        checkpoint=checkpoint,
+                        dataset=dataset,
+                        output_dir=str(out / "generalization" / key / f"model{k}"),
+                        batch_size=32,
+                        max_episodes=cfg.eval_episodes,
+                        caption_metrics=cfg.caption_metrics,
+                        figures=cfg.figures,
+                        n_passes=cfg.n_passes,
+                        num_threads=cfg.num_threads,
+                        device=cfg.device,
+                        progress=cfg.progress,
+                    )
+                )
             )
-        )
-        model = results["model"]
+        model = runs[0]["model"]
         sets[key] = {
             "label": label,
             "dataset": dataset.name,
-            "n_episodes": results["n_episodes"],
-            "ours": tag_scores(results),
+            "n_episodes": runs[0]["n_episodes"],
+            "ours": {m: mean_sd([tag_scores(r)[m] for r in runs]) for m in TAG_METRIC_KEYS},
             "thesis": THESIS_TABLE_4_3[key],
-            "caption": caption_scores(results),
+            "per_task": {
+                t: mean_sd([r.get("per_task", {}).get(t, {}).get("all") for r in runs])
+                for t in sorted({t for r in runs for t in r.get("per_task", {})})
+            },
         }
     table = {
         "model": model,
-        "checkpoint": checkpoint,
+        "checkpoints": checkpoints,
         "command": command_line("generalization", cfg),
         "sets": sets,
     }

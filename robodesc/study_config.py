@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from robodesc.data import DatasetConfig
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.m2t import M2TConfig
-from robodesc.study_report import GENERALIZATION_NAMES, ROWS
+from robodesc.study_report import GENERALIZATION_NAMES, ROWS, TABLE_ROWS
 
 # Model widths per `--scale.size`: (captioner fields, M2T fields). "thesis" is both models' thesis preset.
 SIZES: dict[str, tuple[dict, dict]] = {
@@ -35,6 +35,8 @@ class StudyScale:
         eval_episodes: Evaluate at most this many episodes per dataset (None: all).
         batch_size: Training batch size (samples); evaluation decodes in batches of 32 episodes.
         n_passes: Passes of the stochastic forward pass behind the per-word variance figure.
+        select_every: Steps between the checkpoints scored on the validation split (greedy, tag "All");
+            the best one is the row's model for that seed.
     """
 
     # Model widths: tiny | cpu | thesis
@@ -49,11 +51,13 @@ class StudyScale:
     batch_size: int = 32
     # Stochastic forward passes of the variance figure
     n_passes: int = 100
+    # Steps between checkpoints scored on the validation split
+    select_every: int = 500
 
     def __post_init__(self) -> None:
         if self.size not in SIZES:
             raise ValueError(f"`size` must be one of {sorted(SIZES)}. Got {self.size!r}.")
-        for name in ("steps", "batch_size", "n_passes"):
+        for name in ("steps", "batch_size", "n_passes", "select_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1. Got {getattr(self, name)!r}.")
         for name in ("episodes", "eval_episodes"):
@@ -66,15 +70,17 @@ class ComparisonConfig:
     """Configuration of ``python -m robodesc.study comparison`` (Table 4.2).
 
     Attributes:
-        train: Training dataset.
-        test: Test dataset (disjoint seeds).
+        train: Training dataset (``--split train``).
+        val: Validation dataset (``--split val``): chooses each row's checkpoint and the best row.
+        test: Test dataset (``--split test``), read once per chosen checkpoint.
         output_dir: Study folder (see the module docstring).
         scale: Size of the run.
-        rows: Rows to run, a subset of ``ROWS`` keys (default: all five).
+        rows: Rows to run, a subset of ``ROWS`` keys (default: the thesis' five; the ablation rows of the
+            both row are scored on the validation split only).
         lr: Peak learning rate of the captioner rows (thesis Adam 1e-3).
         m2t_lr: Peak learning rate of the M2T rows (transformers want a smaller one).
         warmup_steps: Linear warm-up steps of every row (M2T relies on it).
-        seed: Seed of every row.
+        seeds: Training seeds of every row (cells are mean ± sd over them).
         caption_metrics: Also compute BLEU/METEOR/ROUGE-L/CIDEr-D (needs Java).
         figures: Draw the evaluation figures.
         rerun: Retrain rows that already have results.
@@ -85,6 +91,8 @@ class ComparisonConfig:
 
     # Training dataset: --train.root=DIR or --train.repo_id=ID
     train: DatasetConfig
+    # Validation dataset: --val.root=DIR (chooses checkpoints and the best row)
+    val: DatasetConfig
     # Test dataset: --test.root=DIR
     test: DatasetConfig
     # Study folder
@@ -99,8 +107,8 @@ class ComparisonConfig:
     m2t_lr: float = 3e-4
     # Warm-up steps
     warmup_steps: int = 200
-    # Seed of every row
-    seed: int = 0
+    # Training seeds of every row
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     # BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
     caption_metrics: bool = True
     # Evaluation figures
@@ -118,6 +126,13 @@ class ComparisonConfig:
         unknown = sorted(set(self.rows or ()) - set(ROWS))
         if unknown or self.rows == []:
             raise ValueError(f"`rows` must be a non-empty subset of {list(ROWS)}. Got {self.rows!r}.")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"`seeds` must be a non-empty list of distinct seeds. Got {self.seeds!r}.")
+
+    @property
+    def row_keys(self) -> list[str]:
+        """The rows to run."""
+        return list(self.rows or TABLE_ROWS)
 
 
 @dataclass
@@ -140,7 +155,7 @@ class GeneralizationConfig:
 
     Attributes:
         checkpoint: Checkpoint (folder, training output_dir or Hub id), or a ``comparison.json`` whose best
-            row (highest "All") is used.
+            row (highest validation "All") is used, with the checkpoint of each of its seeds.
         sets: Generalization datasets (at least one).
         output_dir: Study folder.
         eval_episodes: Evaluate at most this many episodes per set (None: all).

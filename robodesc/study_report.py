@@ -44,13 +44,18 @@ GENERALIZATION_NAMES = {
 
 @dataclass(frozen=True)
 class Row:
-    """One row of Table 4.2: a model type and the inputs it reads."""
+    """One row of the study: a model type, the inputs it reads and config fields beside its defaults.
+
+    An ablation row is scored on the validation split only: it measures what one of our additions pays.
+    """
 
     label: str
     model_type: str
     modality: str
     ctrl: bool
     img: bool
+    overrides: tuple[tuple[str, object], ...] = ()
+    ablation: bool = False
 
 
 ROWS: dict[str, Row] = {
@@ -59,72 +64,133 @@ ROWS: dict[str, Row] = {
     "ours_control": Row("Ours", "captioner", "control", ctrl=True, img=False),
     "ours_image": Row("Ours", "captioner", "image", ctrl=False, img=True),
     "ours_both": Row("Ours", "captioner", "both", ctrl=True, img=True),
-}
+    # Ablations of the both row, each without one of our additions (validation split only).
+    "ours_both_no_grounding": Row(
+        "Ours − grounding", "captioner", "both", True, True, (("grounded", False),), True
+    ),
+    "ours_both_no_relight": Row(
+        "Ours − relight", "captioner", "both", True, True, (("relight", False),), True
+    ),
+    "ours_both_no_pooling": Row(
+        "Ours − trace pooling", "captioner", "both", True, True,
+        (("joint_max_pool", False), ("trace_summary", False)), True,
+    ),
+    "ours_both_no_image_dropout": Row(
+        "Ours − image dropout", "captioner", "both", True, True, (("image_dropout", 0.0),), True
+    ),
+}  # fmt: skip
+TABLE_ROWS = tuple(k for k, r in ROWS.items() if not r.ablation)  # the thesis' five rows, by default
+
+
+def mean_sd(values: list[float | None]) -> tuple[float, float] | None:
+    """(mean, population sd) of the values that are not None; None if there are none."""
+    xs = [v for v in values if v is not None]
+    if not xs:
+        return None
+    m = sum(xs) / len(xs)
+    return m, (sum((x - m) ** 2 for x in xs) / len(xs)) ** 0.5
 
 
 # ---------------------------------------------------------------------------------------------- markdown
-def _cell(ours: float | None, thesis: float | None) -> str:
-    a = "–" if ours is None else f"{ours:.2f}"
+def _number(value) -> str:
+    """A number, or a [mean, sd] pair as "mean ± sd"; "–" for none."""
+    if value is None:
+        return "–"
+    if isinstance(value, list | tuple):
+        return f"{value[0]:.2f} ± {value[1]:.2f}"
+    return f"{value:.2f}"
+
+
+def _cell(ours, thesis: float | None) -> str:
+    a = _number(ours)
     return a if thesis is None else f"{a} ({thesis:.2f})"
-
-
-def _number(value: float | None) -> str:
-    return "–" if value is None else f"{value:.2f}"
 
 
 def _checks(row: dict) -> str:
     return f"{'✓' if row['ctrl'] else ''} | {'✓' if row['img'] else ''}"
 
 
-def _row_lines(table: dict, cells: Callable[[dict], str]) -> list[str]:
+def _row_lines(table: dict, cells: Callable[[dict], str], keys=None) -> list[str]:
     """One Markdown line per study row: number, label, modality checks, then ``cells(row)``."""
+    keys = [k for k in table["rows"] if not table["rows"][k].get("ablation")] if keys is None else keys
     return [
-        f"| {list(ROWS).index(key) + 1} | {row['label']} | {_checks(row)} | {cells(row)} |"
-        for key, row in table["rows"].items()
+        f"| {list(ROWS).index(k) + 1} | {table['rows'][k]['label']} | {_checks(table['rows'][k])} | "
+        f"{cells(table['rows'][k])} |"
+        for k in keys
     ]
+
+
+def _seeds_line(table: dict) -> str:
+    return (
+        f"{len(table['seeds'])} training seeds ({', '.join(map(str, table['seeds']))}); each cell the mean ± "
+        f"standard deviation over them; checkpoints chosen on {table['val']} ({table['n_val_episodes']} "
+        f"episodes); test: {table['test']} ({table['n_test_episodes']} episodes); trained on "
+        f"{table['train']} ({table['n_train_episodes']} episodes)."
+    )
 
 
 def comparison_markdown(table: dict) -> str:
-    """Table 4.2 with each cell as ``ours (thesis)``, then our caption metrics."""
+    """Table 4.2 (test, each cell "mean ± sd (thesis)"), validation All, ablations, caption metrics."""
     head = " | ".join(TAG_METRIC_NAMES[k] for k in TAG_METRIC_KEYS)
     lines = [
-        f"Table 4.2, re-run: tag metrics (%) on {table['test']} ({table['n_test_episodes']} episodes, "
-        "beam 5). Each cell: ours (thesis).",
+        "Table 4.2, re-run: tag metrics (%) on the test split (beam 5). Each cell: ours (thesis).",
         "",
-        f"| # | Model | Ctrl. | Img. | {head} |",
-        "|---" * (len(TAG_METRIC_KEYS) + 4) + "|",
+        _seeds_line(table),
+        "",
+        f"| # | Model | Ctrl. | Img. | {head} | Val All |",
+        "|---" * (len(TAG_METRIC_KEYS) + 5) + "|",
     ]
     lines += _row_lines(
-        table, lambda r: " | ".join(_cell(r["ours"][k], r["thesis"][k]) for k in TAG_METRIC_KEYS)
+        table,
+        lambda r: (
+            " | ".join(_cell(r["test"][k], r["thesis"][k]) for k in TAG_METRIC_KEYS)
+            + f" | {_number(r['val']['all'])}"
+        ),
     )
-    caption = [k for k in METRIC_NAMES if all(k in r["caption"] for r in table["rows"].values())]
+    ablations = [k for k, r in table["rows"].items() if r.get("ablation")]
+    if ablations:
+        lines += [
+            "",
+            "Ablations of the both row, validation split only (All %, and its per-key metrics):",
+            "",
+        ]
+        lines += [f"| # | Row | Ctrl. | Img. | {head} |", "|---" * (len(TAG_METRIC_KEYS) + 4) + "|"]
+        lines += _row_lines(
+            table, lambda r: " | ".join(_number(r["val"][k]) for k in TAG_METRIC_KEYS), ablations
+        )
+    rows = [r for r in table["rows"].values() if not r.get("ablation")]
+    caption = [k for k in METRIC_NAMES if all(k in r["caption"] for r in rows)]
     if caption:
         lines += [
             "",
-            "Caption metrics (pycocoevalcap, CIDEr-D on its x10 scale; the thesis gives them only as bars, "
-            "Fig. 4.4)",
+            "Caption metrics on the test split (pycocoevalcap, CIDEr-D on its x10 scale; the thesis gives "
+            "them only as bars, Fig. 4.4)",
             "",
             "| # | Model | Ctrl. | Img. | " + " | ".join(METRIC_NAMES[k] for k in caption) + " |",
             "|---" * (len(caption) + 4) + "|",
         ]
-        lines += _row_lines(table, lambda r: " | ".join(f"{r['caption'][k]:.4f}" for k in caption))
-    tasks = sorted({t for r in table["rows"].values() for t in r.get("per_task", {})})
+        lines += _row_lines(table, lambda r: " | ".join(_number(r["caption"][k]) for k in caption))
+    tasks = sorted({t for r in rows for t in r.get("per_task", {})})
     if tasks:
-        lines += ["", "All (%) per task: where the errors are", ""]
+        lines += ["", "All (%) per task on the test split: where the errors are", ""]
         lines += ["| # | Model | Ctrl. | Img. | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 4) + "|"]
         lines += _row_lines(table, lambda r: " | ".join(_number(r.get("per_task", {}).get(t)) for t in tasks))
     best = table["best"]
-    lines += ["", f"Best row: {best} (All {table['rows'][best]['ours']['all']:.2f}).", ""]
+    lines += [
+        "",
+        f"Best row on the validation split: {best} (val All {_number(table['rows'][best]['val']['all'])}).",
+        "",
+    ]
     lines += ["```bash", table["command"], "```"]
     return "\n".join(lines) + "\n"
 
 
 def generalization_markdown(table: dict) -> str:
-    """Table 4.3 with each cell as ``ours (thesis)``."""
+    """Table 4.3 with each cell "mean ± sd (thesis)" over the best row's seeds."""
     head = " | ".join(TAG_METRIC_NAMES[k] for k in TAG_METRIC_KEYS)
     lines = [
-        f"Table 4.3, re-run: tag metrics (%) of {table['model']} on the generalization sets (beam 5). "
-        "Each cell: ours (thesis).",
+        f"Table 4.3, re-run: tag metrics (%) of {table['model']} on the generalization sets (beam 5), "
+        f"mean ± sd over {len(table['checkpoints'])} training seeds. Each cell: ours (thesis).",
         "",
         f"| # | Set | Episodes | {head} |",
         "|---" * (len(TAG_METRIC_KEYS) + 3) + "|",
@@ -199,9 +265,8 @@ def results_section(output_dir: str | Path) -> str:
             if "scale" in table:
                 s = table["scale"]
                 parts += [
-                    f"Scale: model size `{s['size']}`, {s['steps']} steps of {s['batch_size']} samples, "
-                    f"training episodes: {s['episodes'] or 'all'}, "
-                    f"evaluated episodes: {s['eval_episodes'] or 'all'}.",
+                    f"Scale: model size `{s['size']}`, {s['steps']} steps of {s['batch_size']} samples "
+                    f"(checkpoints every {s['select_every']} steps, the best on the validation split kept).",
                     "",
                 ]
             parts += [render(table)]

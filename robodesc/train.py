@@ -15,7 +15,7 @@ r"""Train the captioner on a robodesc LeRobotDataset.
 Data flow::
 
     DatasetConfig --EpisodeIndex--> episodes --CaptionDataset(model's DataNeeds)--> 5 samples per episode
-    before step 1: model.fit_data_statistics(training traces, tags), what the model reads off the data
+    before step 1: model.fit_data_statistics(training set), what the model reads off the data
           without gradients (a resumed run loads it from its checkpoint)
         (cached frozen-backbone regions beside the dataset) --EpochBatchSampler(seed, epoch)--> batches
     loop: lr(step) -> update_step (forward, backward, clip, AdamW step) -> log
@@ -67,6 +67,7 @@ from robodesc.data import (
 from robodesc.metrics import compute_tag_metrics
 from robodesc.models import RobodescModel, make_model
 from robodesc.predict import predict
+from robodesc.provenance import LeakageError, check_trainable, overlap, training_data, write_training_data
 from robodesc.train_config import TrainConfig, TrainResult
 
 logger = logging.getLogger(__name__)
@@ -125,10 +126,21 @@ def validate(model: RobodescModel, dataset: CaptionDataset, batch_size: int) -> 
 
 
 def split_indices(cfg: TrainConfig) -> tuple[EpisodeIndex, EpisodeIndex | None]:
-    """The training episodes and the validation episodes (a separate dataset, or a held-out tail)."""
+    """The training episodes and the validation episodes (a separate dataset, or a held-out tail).
+
+    Raises:
+        ValueError: The training data is a generalization set, or the validation data shares its seeds.
+    """
     train_index = EpisodeIndex.load(cfg.dataset)
+    check_trainable(train_index)
     if cfg.val_dataset is not None:
         val_index = EpisodeIndex.load(cfg.val_dataset)
+        shared = overlap(training_data(train_index), val_index.seeds)
+        if shared:
+            raise LeakageError(
+                f"Validation data {cfg.val_dataset.name} shares {len(shared)} episodes with the training "
+                f"data {cfg.dataset.name}; record it with --split val."
+            )
     elif cfg.val_fraction > 0 and len(train_index) >= 2:
         n_val = max(1, round(cfg.val_fraction * len(train_index)))
         ids = train_index.episode_ids
@@ -164,7 +176,8 @@ def make_accelerator(cfg: TrainConfig):
 def build_data(cfg: TrainConfig, progress: bool) -> tuple[CaptionDataset, CaptionDataset | None, Vocabulary]:
     """Training samples, validation episodes and the vocabulary of the training captions."""
     train_index, val_index = split_indices(cfg)
-    vocab = build_vocabulary(train_index, max(1, cfg.min_word_freq))
+    open_slots = bool(getattr(cfg.model, "open_slots", False))
+    vocab = build_vocabulary(train_index, max(1, cfg.min_word_freq), open_slots=open_slots)
     needs = DataNeeds.of(dataclasses.replace(cfg.model, vocab_size=len(vocab)))
     train_set = CaptionDataset(train_index, needs, vocab, cfg.captions, cfg.joint_sampling, progress=progress)
     val_set = None
@@ -204,7 +217,7 @@ def start_model(
         step = load_training_state(resume_from, model, optimizer, accelerator)
         logger.info("Resumed %s at step %d", resume_from, step)
         return model, optimizer, step
-    model.fit_data_statistics(train_set.joint_traces(), train_set.index.tags)
+    model.fit_data_statistics(train_set)
     torch.manual_seed(cfg.seed + 1 + accelerator.process_index)  # dropout: reproducible, per process
     return model, optimizer, 0
 
@@ -248,6 +261,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     with accelerator.main_process_first():  # the main process builds the feature caches, the others read them
         train_set, val_set, vocab = build_data(cfg, progress=is_main and cfg.progress)
     cfg = dataclasses.replace(cfg, model=cfg.model.for_training_data(len(vocab), train_set.index.tags))
+    provenance = training_data(train_set.index)
     model, optimizer, step = start_model(cfg, vocab, train_set, resume_from, accelerator)
     model, optimizer = accelerator.prepare(model.to(accelerator.device), optimizer)
     raw_model = accelerator.unwrap_model(model)
@@ -289,9 +303,10 @@ def train(cfg: TrainConfig) -> TrainResult:
                     )
                 accelerator.wait_for_everyone()
             if step % cfg.save_every == 0 or step == total:
-                save_checkpoint(
-                    checkpoint_dir(cfg.output_dir, step), raw_model, optimizer, step, cfg, accelerator
-                )
+                folder = checkpoint_dir(cfg.output_dir, step)
+                save_checkpoint(folder, raw_model, optimizer, step, cfg, accelerator)
+                if is_main:
+                    write_training_data(folder, provenance)
             if step >= total:
                 break
     bar.close()

@@ -37,6 +37,8 @@ class Role(StrEnum):
     QUANTITY = "quantity"
 
 
+ROLES = tuple(Role)  # a fixed order: the columns of a model's role targets
+
 # The tag of each role, per task (a role a task lacks is absent).
 ROLE_TAGS: dict[Task, dict[Role, Tag]] = {
     Task.PICK: {
@@ -115,6 +117,12 @@ _TOKEN = re.compile(r"<(\w+)>")
 
 def _pattern(structure: str, tags: Mapping[str, str]) -> re.Pattern:
     """A regex matching every sentence of `structure` for `tags`, one named group per slot."""
+    return _compiled(structure, tuple(sorted(tags.items())))
+
+
+@functools.lru_cache(maxsize=4096)
+def _compiled(structure: str, items: tuple[tuple[str, str], ...]) -> re.Pattern:
+    tags = dict(items)
     out, pos = [], 0
     for m in re.finditer(r"\{(\w+)\}", structure):
         out.append(re.escape(structure[pos : m.start()]))

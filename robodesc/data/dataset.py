@@ -9,6 +9,8 @@ Item keys (tensors under the names of ``robodesc.constants``):
 * ``BATCH_REGIONS`` (50, 1280) float32, cached frozen-backbone regions, if the model reads them;
 * ``BATCH_IMAGES`` (2, 3, S, S) float32 in [0, 1], start and end frame, if the model reads them;
 * ``BATCH_TOKENS`` (L,) int64, the caption encoded with the vocabulary (when one is given);
+* ``BATCH_GEOMETRY`` (G,), ``BATCH_HELD``/``BATCH_TARGET`` uint8 crops and ``BATCH_WHITE`` (3,), the
+  grounding of a grounded model (``robodesc.data.grounding``), and ``BATCH_ROLES`` (n_roles,) its targets;
 * ``BATCH_CAPTION`` str (the caption of this sample), ``BATCH_TAGS`` str (tags JSON),
   ``BATCH_EPISODE`` int (dataset episode index), ``BATCH_REFERENCES`` list[str] (all sentences of the
   episode: canonical first, then the paraphrases).
@@ -20,6 +22,8 @@ Samples per episode (``CaptionChoice``): "all" gives one sample per sentence (ca
 
 from __future__ import annotations
 
+import functools
+import json
 import logging
 from dataclasses import dataclass
 from enum import StrEnum
@@ -28,16 +32,23 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from dataset_builder.language.roles import ROLES, delexicalize, role_values, roles_of
 from robodesc.constants import (
     BATCH_CAPTION,
+    BATCH_GEOMETRY,
+    BATCH_HELD,
     BATCH_IMAGES,
     BATCH_JOINTS,
     BATCH_REGIONS,
+    BATCH_ROLES,
     BATCH_TAGS,
+    BATCH_TARGET,
     BATCH_TOKENS,
+    BATCH_WHITE,
 )
 from robodesc.data.cache import load_frames, load_regions
 from robodesc.data.episodes import DatasetFormatError, EpisodeIndex, JointSampling, resample_joints
+from robodesc.data.grounding import Grounding
 from robodesc.data.vocab import Vocabulary, tokenize
 
 logger = logging.getLogger(__name__)
@@ -65,6 +76,9 @@ class DataNeeds:
         max_len: Tokens per caption including ``<sos>``/``<eos>``.
         region_image_size: Frozen-backbone input side (regions), if regions are needed.
         image_size: Frame side of ``BATCH_IMAGES``, if raw images are needed.
+        cartesian_trace: Append the Cartesian trace to each joint step (``BATCH_JOINTS`` is (T, 28)).
+        open_slots: Tokens of the caption with its value slots open (``dataset_builder.language.roles``).
+        role_targets: Items carry ``BATCH_ROLES`` (training of role heads).
     """
 
     keys: tuple[str, ...]
@@ -72,6 +86,9 @@ class DataNeeds:
     max_len: int
     region_image_size: int = 160
     image_size: int = 128
+    cartesian_trace: bool = False
+    open_slots: bool = False
+    role_targets: bool = False
 
     @classmethod
     def of(cls, model_config: object) -> DataNeeds:
@@ -82,7 +99,15 @@ class DataNeeds:
             max_len=int(model_config.max_len),
             region_image_size=int(getattr(model_config, "efficientnet_image_size", 160)),
             image_size=int(getattr(model_config, "image_size", 128)),
+            cartesian_trace=bool(getattr(model_config, "cartesian_trace", False)),
+            open_slots=bool(getattr(model_config, "open_slots", False)),
+            role_targets=BATCH_ROLES in getattr(model_config, "train_keys", ()),
         )
+
+    @property
+    def grounding(self) -> bool:
+        """Whether items need the grounding cache (``robodesc.data.grounding``)."""
+        return self.cartesian_trace or BATCH_HELD in self.keys
 
 
 class CaptionDataset(Dataset):
@@ -130,6 +155,7 @@ class CaptionDataset(Dataset):
         self.frames = (
             load_frames(index, needs.image_size, progress=progress) if BATCH_IMAGES in needs.keys else None
         )
+        self.grounding = Grounding.load(index, progress=progress) if needs.grounding else None
         self.samples = self._make_samples()
         if vocab is not None:
             self._check_lengths()
@@ -147,9 +173,14 @@ class CaptionDataset(Dataset):
             return [(i, self.index.tasks[i]) for i in range(len(self.index))]
         return [(i, s) for i in range(len(self.index)) for s in self._sentences(i)]
 
+    def token_sentence(self, k: int) -> str:
+        """The sentence sample ``k``'s tokens encode: the caption, or it with its value slots open."""
+        i, sentence = self.samples[k]
+        return open_sentence(sentence, self.index.tags[i]) if self.needs.open_slots else sentence
+
     def _check_lengths(self) -> None:
         limit = self.needs.max_len - 2
-        long = [s for _, s in self.samples if len(tokenize(s)) > limit]
+        long = [s for k in range(len(self.samples)) if len(tokenize(s := self.token_sentence(k))) > limit]
         if long:
             logger.warning(
                 "%d of %d captions have more than max_len - 2 = %d words and are truncated, e.g. %r",
@@ -162,21 +193,22 @@ class CaptionDataset(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
+    def trace(self, i: int) -> Tensor:
+        """(T, D) episode ``i``'s trace as the model reads it: resampled joints (+ the Cartesian part)."""
+        trace = resample_joints(self.index.joints(i), self.needs.n_joint_steps, self.joint_sampling)
+        if not self.needs.cartesian_trace:
+            return trace
+        cart = resample_joints(self.grounding.cartesian(i), self.needs.n_joint_steps, self.joint_sampling)
+        return torch.cat([trace, cart], dim=1)  # (T, 14 + 14)
+
     def joint_traces(self) -> Tensor:
-        """(N_episodes, T, 14) every episode's joint trace as the model reads it (to fit its statistics)."""
-        return torch.stack(
-            [
-                resample_joints(self.index.joints(i), self.needs.n_joint_steps, self.joint_sampling)
-                for i in range(len(self.index))
-            ]
-        )
+        """(N_episodes, T, D) every episode's trace as the model reads it (to fit its statistics)."""
+        return torch.stack([self.trace(i) for i in range(len(self.index))])
 
     def __getitem__(self, k: int) -> dict:
         i, sentence = self.samples[k]
         item = {
-            BATCH_JOINTS: resample_joints(
-                self.index.joints(i), self.needs.n_joint_steps, self.joint_sampling
-            ),
+            BATCH_JOINTS: self.trace(i),
             BATCH_CAPTION: sentence,
             BATCH_TAGS: self.index.tags[i],
             BATCH_EPISODE: self.index.episode_ids[i],
@@ -186,9 +218,17 @@ class CaptionDataset(Dataset):
             item[BATCH_REGIONS] = self.regions[i].float()  # (R, F)
         if self.frames is not None:
             item[BATCH_IMAGES] = self.frames[i].float() / 255.0  # (2, 3, S, S)
+        if self.grounding is not None:
+            item[BATCH_GEOMETRY] = self.grounding.geometry[i]  # (G,)
+            if BATCH_HELD in self.needs.keys:
+                item[BATCH_HELD] = self.grounding.held[i]  # (3, h, w) uint8
+                item[BATCH_TARGET] = self.grounding.target[i]  # (3, h', w') uint8
+                item[BATCH_WHITE] = self.grounding.white[i]  # (3,)
+        if self.needs.role_targets:
+            item[BATCH_ROLES] = role_targets(self.index.tags[i])  # (n_roles,)
         if self.vocab is not None:
             item[BATCH_TOKENS] = torch.tensor(
-                self.vocab.encode(sentence, self.needs.max_len, truncate=True), dtype=torch.long
+                self.vocab.encode(self.token_sentence(k), self.needs.max_len, truncate=True), dtype=torch.long
             )
         return item
 
@@ -207,9 +247,31 @@ def to_device(batch: dict, device: torch.device | str) -> dict:
     return {k: v.to(device) if isinstance(v, Tensor) else v for k, v in batch.items()}
 
 
-def build_vocabulary(index: EpisodeIndex, min_freq: int = 1) -> Vocabulary:
-    """Vocabulary from every sentence (canonical and paraphrases) of the training episodes."""
-    return Vocabulary.build((s for i in range(len(index)) for s in index.captions(i)), min_freq=min_freq)
+def build_vocabulary(index: EpisodeIndex, min_freq: int = 1, open_slots: bool = False) -> Vocabulary:
+    """Vocabulary from every sentence (canonical and paraphrases) of the training episodes.
+
+    With ``open_slots`` the sentences are read with their value slots open, as such a model writes them.
+    """
+    sentences = (
+        open_sentence(s, index.tags[i]) if open_slots else s
+        for i in range(len(index))
+        for s in index.captions(i)
+    )
+    return Vocabulary.build(sentences, min_freq=min_freq)
+
+
+@functools.lru_cache(maxsize=65536)
+def open_sentence(sentence: str, tags_json: str) -> str:
+    """``sentence`` with its value slots open (``dataset_builder.language.roles.delexicalize``)."""
+    return delexicalize(sentence, json.loads(tags_json))
+
+
+def role_targets(tags_json: str) -> Tensor:
+    """(n_roles,) each role's value id for an episode's tags, -1 where its task lacks the role."""
+    roles = roles_of(json.loads(tags_json))
+    return torch.tensor(
+        [role_values(r).index(roles[r]) if r in roles else -1 for r in ROLES], dtype=torch.long
+    )
 
 
 class EpochBatchSampler:

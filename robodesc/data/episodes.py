@@ -24,12 +24,12 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
-from dataset_builder.features import CAPTIONS, OBS_IMAGE, OBS_STATE, TAGS
+from dataset_builder.features import CAPTIONS, OBS_IMAGE, OBS_STATE, SEED, TAGS
 
 logger = logging.getLogger(__name__)
 
 # Features every robodesc captioning dataset must carry (the task string is lerobot's own).
-REQUIRED_FEATURES = (OBS_STATE, TAGS, CAPTIONS)
+REQUIRED_FEATURES = (OBS_STATE, TAGS, CAPTIONS, SEED)
 
 
 class DatasetFormatError(ValueError):
@@ -135,6 +135,7 @@ class EpisodeIndex:
         tasks: Canonical sentence of each episode (lerobot's ``task``).
         paraphrases: The 4 paraphrases of each episode.
         tags: Tags of each episode, as the JSON string stored in the dataset.
+        seeds: The seed that regenerates each episode (``episode.seed``).
     """
 
     def __init__(self, config: DatasetConfig, dataset: object) -> None:
@@ -173,6 +174,8 @@ class EpisodeIndex:
         self._timestamps = table.column("timestamp").to_numpy()
         first_rows = self._starts.tolist()
         self.tags: list[str] = [table.column(TAGS)[r].as_py() for r in first_rows]
+        seeds = table.column(SEED).to_numpy()
+        self.seeds: list[int] = [int(np.asarray(seeds[r]).reshape(-1)[0]) for r in first_rows]
         self.paraphrases: list[list[str]] = [
             json.loads(table.column(CAPTIONS)[r].as_py()) for r in first_rows
         ]

@@ -78,18 +78,20 @@ def table_white(image: np.ndarray) -> np.ndarray:
     return np.percentile(lower, 95, axis=0).astype(np.float32)
 
 
-def episode_grounding(states: np.ndarray, start: np.ndarray, fps: float, geometry) -> dict[str, np.ndarray]:
+def episode_grounding(
+    states: np.ndarray, start: np.ndarray | None, fps: float, geometry
+) -> dict[str, np.ndarray | None]:
     """The grounding of one episode (module docstring).
 
     Args:
         states: (T, 14) joint trace, left arm first.
-        start: (H, W, 3) uint8 start frame.
+        start: (H, W, 3) uint8 start frame, or None (no crops then).
         fps: The dataset's frame rate (times in the geometry are fractions of the episode, plus its length).
         geometry: A `SceneGeometry` for the frame's size.
 
     Returns:
-        held (HELD_CROP, HELD_CROP, 3) and target (TARGET_CROP, TARGET_CROP, 3) uint8 crops, white (3,),
-        geometry (len(GEOMETRY_NAMES),) and cartesian (T, CARTESIAN_DIM) float32.
+        held (HELD_CROP, HELD_CROP, 3) and target (TARGET_CROP, TARGET_CROP, 3) uint8 crops and white (3,)
+        (None without a start frame), geometry (len(GEOMETRY_NAMES),) and cartesian (T, CARTESIAN_DIM).
     """
     from dataset_builder.world.scene import TABLE_TOP_Z
 
@@ -121,9 +123,9 @@ def episode_grounding(states: np.ndarray, start: np.ndarray, fps: float, geometr
     turned = np.stack([_turn_deg(rot[0, a], rot[:, a]) / 180.0 for a in range(2)], axis=1)  # (T, 2)
     cartesian = np.concatenate([pos, rot[..., :, 2], turned[..., None]], axis=2)  # (T, 2, 7)
     return {
-        "held": crop(start, geometry.project(held_at)[0], HELD_CROP),
-        "target": crop(start, geometry.project(target_at)[0], TARGET_CROP),
-        "white": table_white(start),
+        "held": None if start is None else crop(start, geometry.project(held_at)[0], HELD_CROP),
+        "target": None if start is None else crop(start, geometry.project(target_at)[0], TARGET_CROP),
+        "white": None if start is None else table_white(start),
         "geometry": np.asarray(feats, dtype=np.float32),
         "cartesian": cartesian.reshape(n, CARTESIAN_DIM).astype(np.float32),
     }
@@ -144,7 +146,7 @@ def build_grounding(index: EpisodeIndex, frames: Tensor, progress: bool = True) 
         g = episode_grounding(index.joints(i).numpy(), start, index.fps, geometry)
         for k, v in g.items():
             out[k].append(torch.from_numpy(np.ascontiguousarray(v)))
-    lengths = torch.tensor([len(c) for c in out["cartesian"]])
+    lengths = torch.tensor([len(c) for c in out["cartesian"]], dtype=torch.long)
     return {
         "held": torch.stack(out["held"]).permute(0, 3, 1, 2).contiguous(),  # (N, 3, 40, 40) uint8
         "target": torch.stack(out["target"]).permute(0, 3, 1, 2).contiguous(),  # (N, 3, 48, 48) uint8
@@ -188,3 +190,25 @@ class Grounding:
         side = int(index.features[OBS_IMAGE]["shape"][0])
         data = load_or_build(index, f"grounding_v{GROUNDING_VERSION}_{side}px", None, build, progress)
         return cls(data, cache_rows(data, index, "grounding"))
+
+
+def example_grounding(
+    states: Tensor, start: Tensor | None, fps: float, camera_size: int
+) -> dict[str, Tensor]:
+    """The grounding of one episode given as tensors, as ``Grounding`` holds it (for a batch of one).
+
+    Args:
+        states: (T, 14) joint trace.
+        start: (3, H, W) uint8 start frame, or None.
+        fps: Frame rate of the trace.
+        camera_size: Side of the frames the projection is for (the start frame's, when given).
+    """
+    from dataset_builder.world.camera import scene_geometry
+
+    frame = None if start is None else start.permute(1, 2, 0).numpy()
+    g = episode_grounding(states.numpy(), frame, fps, scene_geometry(camera_size))
+    out = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in g.items() if v is not None}
+    for k in ("held", "target"):
+        if k in out:
+            out[k] = out[k].permute(2, 0, 1).contiguous()  # (3, h, w)
+    return out

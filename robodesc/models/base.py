@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Collection, Iterator
 from typing import Any, ClassVar
 
 import torch
@@ -61,16 +61,17 @@ class RobodescModel(
         self.vocab = vocab
 
     # ----------------------------------------------------------------------------------- data statistics
-    def fit_data_statistics(self, traces: Tensor, tags: Sequence[str]) -> None:
+    def fit_data_statistics(self, train_set) -> None:
         """Fit what the model reads off the training data instead of learning it, once before training.
 
-        By default every ``JointNormalizer`` in the model is fitted; a subclass adds what it fits.
+        By default every ``JointNormalizer`` in the model is fitted on the training episodes' traces as
+        the model reads them; a subclass adds what it fits.
 
         Args:
-            traces: (N, T, D) the training episodes' joint traces as the model reads them.
-            tags: Their stored tags (JSON strings).
+            train_set: The training ``robodesc.data.CaptionDataset``.
         """
         normalizers = [m for m in self.modules() if isinstance(m, JointNormalizer)]
+        traces = train_set.joint_traces() if normalizers else None
         for m in normalizers:
             m.fit(traces)
         if normalizers:

@@ -90,6 +90,13 @@ class CaptionGeneration:
         """
         return {}
 
+    def finish_sentences(self, sentences: list[str], batch: dict[str, Tensor]) -> list[str]:
+        """The decoded sentences as the model gives them out.
+
+        Unchanged by default; a model that writes open value slots fills them here.
+        """
+        return sentences
+
     def decoding_report(self, off: Collection[str] = ()) -> dict[str, Any]:
         """What each decoding option that is on decides, for ``results.json`` ({} by default)."""
         return {}
@@ -203,7 +210,7 @@ class CaptionGeneration:
                 f"{type(self).__name__}.generate needs a vocabulary: pass `vocab=` or use generate_ids()."
             )
         out = self.generate_ids(batch, max_len, strategy, beam_size, return_attention, off)
-        sentences = self.vocab.decode_batch(out.tokens.tolist())
+        sentences = self.finish_sentences(self.vocab.decode_batch(out.tokens.tolist()), batch)
         if not return_attention:
             return sentences
         if out.image_attention is None:

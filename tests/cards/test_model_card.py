@@ -93,10 +93,10 @@ def test_model_index_metrics_come_from_results_json(m2t_checkpoint, tmp_path):
     assert "**Simulation only.**" in text and "**Template language.**" in text
     assert "@mastersthesis{kalirathinam2021generating" in text and "@inproceedings{cornia2020meshed" in text
     assert 'from_pretrained("someone/robodesc-m2t")' in text
-    assert "decided" not in text  # the decoder alone decided every word
-    probed = {**RESULTS, "decoding": {"trace_probe": {"pick": {"object": 1.0}}}}
-    text = str(render_model_card(m2t_checkpoint, probed, repo_id="someone/robodesc-m2t"))
-    assert "the fitted trace probes decided pick's object (100.0%)" in " ".join(text.split())
+    assert "slots were filled" not in text  # the decoder alone wrote every word
+    grounded = {**RESULTS, "decoding": {"open_slots": True}}
+    text = str(render_model_card(m2t_checkpoint, grounded, repo_id="someone/robodesc-m2t"))
+    assert "the value slots were filled by the role heads' answers" in " ".join(text.split())
     assert f"]({m2t_checkpoint.parent / 'data' / 'robodesc' / 'README.md'})" in text  # local dataset card
     assert "123 steps\nof 8 samples, peak learning rate 0.0005, seed 7" in text
 

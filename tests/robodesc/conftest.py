@@ -31,20 +31,21 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 @dataclass(frozen=True)
 class RecordedDatasets:
-    """Roots of the recorded datasets (4 train episodes, 2 test episodes; pick and exchange)."""
+    """Roots of the recorded datasets (4 train, 2 val and 2 test episodes; pick and exchange)."""
 
     train: Path
+    val: Path
     test: Path
 
 
 @pytest.fixture(scope="session")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> RecordedDatasets:
-    """Record 4 train + 2 test episodes with dataset_builder.record (64 px camera to keep it quick)."""
+    """Record 4 train + 2 val + 2 test episodes with dataset_builder.record (64 px camera: quick)."""
     from dataset_builder.record import RecordConfig, record
 
     base = tmp_path_factory.mktemp("robodesc_datasets")
     roots = {}
-    for split, n in (("train", 4), ("test", 2)):
+    for split, n in (("train", 4), ("val", 2), ("test", 2)):
         root = base / split
         cfg = RecordConfig(
             tasks="pick,exchange",

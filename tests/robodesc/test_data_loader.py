@@ -96,7 +96,7 @@ def test_resample_joints_keeps_endpoints_and_pads_with_last_state():
 )
 def test_items_hold_what_the_model_needs(index, modality, backbone, image_key):
     vocab = build_vocabulary(index)
-    cfg = CaptionerConfig(modality=modality, backbone=backbone, vocab_size=len(vocab))
+    cfg = CaptionerConfig(modality=modality, backbone=backbone, vocab_size=len(vocab), grounded=False)
     ds = CaptionDataset(index, DataNeeds.of(cfg), vocab, progress=False)
     assert len(ds) == 5 * len(index)  # canonical + 4 paraphrases per episode
     batch = collate([ds[k] for k in range(6)])
@@ -113,6 +113,31 @@ def test_items_hold_what_the_model_needs(index, modality, backbone, image_key):
     if image_key == BATCH_IMAGES:
         assert batch[BATCH_IMAGES].shape == (6, 2, 3, 128, 128)  # 64 px frames resized to the model's size
         assert float(batch[BATCH_IMAGES].min()) >= 0.0 and float(batch[BATCH_IMAGES].max()) <= 1.0
+
+
+def test_grounded_items_carry_crops_geometry_open_tokens_and_role_targets(index):
+    from dataset_builder.language.roles import ROLES, role_values, roles_of
+    from robodesc.constants import BATCH_GEOMETRY, BATCH_HELD, BATCH_ROLES, BATCH_TARGET, BATCH_WHITE
+    from robodesc.data.dataset import open_sentence
+
+    vocab = build_vocabulary(index, open_slots=True)
+    assert "<object>" in vocab and "mug" not in vocab
+    cfg = CaptionerConfig(vocab_size=len(vocab))
+    ds = CaptionDataset(index, DataNeeds.of(cfg), vocab, progress=False)
+    batch = collate([ds[k] for k in range(0, 10, 5)])  # the canonical sentence of episodes 0 and 1
+    assert batch[BATCH_JOINTS].shape == (2, cfg.n_joint_steps, 28)
+    torch.testing.assert_close(batch[BATCH_JOINTS][0, :, :14], ds.trace(0)[:, :14])
+    assert batch[BATCH_HELD].dtype == torch.uint8 and batch[BATCH_HELD].shape == (2, 3, 40, 40)
+    assert batch[BATCH_TARGET].shape == (2, 3, 48, 48) and batch[BATCH_WHITE].shape == (2, 3)
+    assert batch[BATCH_GEOMETRY].shape[0] == 2
+    for b, i in enumerate((0, 1)):
+        tags = json.loads(index.tags[i])
+        opened = open_sentence(index.captions(i)[0], index.tags[i])
+        assert vocab.decode(batch[BATCH_TOKENS][b].tolist()) == " ".join(tokenize(opened))
+        roles = roles_of(tags)
+        for j, role in enumerate(ROLES):
+            want = role_values(role).index(roles[role]) if role in roles else -1
+            assert int(batch[BATCH_ROLES][b, j]) == want
 
 
 def test_caption_choices_and_per_episode(index):

@@ -23,7 +23,9 @@ def from_dataset(trained_checkpoint, recorded):
 
 def test_sentence_with_per_word_confidence(from_dataset, recorded):
     d = from_dataset
-    assert d.sentence == " ".join(w for w in d.words if w != "<eos>")
+    # the words the decoder wrote, its open value slots (<object>) filled in the sentence
+    written = [w for w in d.words if w != "<eos>" and not w.startswith("<")]
+    assert " ".join(written) == " ".join(w for w in d.sentence.lower().split() if w in written)
     assert len(d.words) == len(d.confidence) == len(d.std) >= 1
     assert all(0.0 <= c <= 1.0 for c in d.confidence) and all(s >= 0.0 for s in d.std)
     assert d.reference == EpisodeIndex.load(DatasetConfig(root=str(recorded.test))).tasks[1]

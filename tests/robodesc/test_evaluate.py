@@ -41,10 +41,13 @@ def test_results_json_has_tag_and_caption_metrics(evaluated):
     for key in METRIC_KEYS:
         assert isinstance(on_disk[key], float) and on_disk[key] >= 0.0
     assert on_disk["n_episodes"] == 2 and on_disk["beam_size"] == 5
-    # The trained default has tag heads (classes from the training tags); their own accuracy is reported.
+    # The trained default has role heads; their own answers' accuracy per tag key is reported.
     model, _ = load_checkpoint(results["checkpoint"])
-    assert on_disk["tag_head"] is not None and set(on_disk["tag_head"]) <= set(model.config.tag_classes)
-    assert {"action", "agent"} <= set(on_disk["tag_head"])
+    assert model.config.grounded and on_disk["decoding"] == {"open_slots": True}
+    assert on_disk["tag_head"] is not None and set(on_disk["tag_head"]) <= {"action", "agent", "agent1",
+                                                                            "agent2", "color", "object",
+                                                                            "direction"}  # fmt: skip
+    assert "action" in on_disk["tag_head"]
     assert all(0.0 <= v <= 100.0 for v in on_disk["tag_head"].values())
 
 
@@ -154,24 +157,9 @@ def test_cli_flags_and_bad_dataset(trained_checkpoint, recorded, tmp_path, caplo
     )
     plain = json.loads((out / "results.json").read_text())
     assert rc == 0 and plain["strategy"] == "greedy"
-    # the tiny training set (2 episodes per task) gives the trace probes nothing to fit: they answer nowhere
-    assert plain["decoding"] == {"trace_probe": {}} and plain["off"] == []
-    rc = main(  # the ablation without the trace probes: the same weights
-        [
-            f"--checkpoint={trained_checkpoint}",
-            f"--dataset.root={recorded.test}",
-            f"--output_dir={out / 'no_probe'}",
-            "--caption_metrics=false",
-            "--figures=false",
-            "--strategy=greedy",
-            "--off=[trace_probe]",
-            "--progress=false",
-        ]
-    )
-    ablated = json.loads((out / "no_probe" / "results.json").read_text())
-    assert rc == 0 and ablated["off"] == ["trace_probe"] and ablated["decoding"] == {}
+    assert plain["decoding"] == {"open_slots": True} and plain["off"] == []
     rc = main([f"--checkpoint={trained_checkpoint}", f"--dataset.root={recorded.test}", "--off=[heads]"])
-    assert rc == 2 and "no decoding option ['heads']" in caplog.text and "['trace_probe']" in caplog.text
+    assert rc == 2 and "no decoding option ['heads']" in caplog.text
     rc = main(
         [f"--checkpoint={trained_checkpoint}", f"--dataset.root={tmp_path / 'nowhere'}", "--progress=false"]
     )

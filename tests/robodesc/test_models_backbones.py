@@ -45,7 +45,7 @@ def test_efficientnet_is_frozen_and_gives_25x1280(effnet):
 def test_efficientnet_regions_feed_the_captioner(effnet):
     torch.manual_seed(0)
     vocab = Vocabulary.build(["the left robot took the red mug"])
-    config = CaptionerConfig(n_joint_steps=8, vocab_size=len(vocab), hidden=32, embed_dim=16)
+    config = CaptionerConfig(n_joint_steps=8, vocab_size=len(vocab), hidden=32, embed_dim=16, grounded=False)
     frames = torch.rand(2, 2, 3, 128, 128)  # (B, start/end, 3, H, W)
     regions = effnet.extract(frames.flatten(0, 1)).view(2, config.n_regions, config.feature_dim)
     batch = {

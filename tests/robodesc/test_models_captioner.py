@@ -2,19 +2,27 @@ import dataclasses
 import itertools
 import json
 import math
+from types import SimpleNamespace
 
 import pytest
 import torch
 
 from robodesc.constants import (
+    BATCH_GEOMETRY,
+    BATCH_HELD,
     BATCH_IMAGES,
     BATCH_JOINTS,
     BATCH_REGIONS,
+    BATCH_ROLES,
+    BATCH_TARGET,
     BATCH_TOKENS,
+    BATCH_WHITE,
     CONFIG_FILE,
     TOKENIZER_FILE,
     WEIGHTS_FILE,
 )
+from robodesc.data.dataset import role_targets
+from robodesc.data.grounding import GEOMETRY_NAMES, HELD_CROP, TARGET_CROP
 from robodesc.data.vocab import EOS_ID, PAD_ID, SOS_ID, Vocabulary
 from robodesc.models import MODELS, ModelConfig, make_model
 from robodesc.models.captioner import CaptionerConfig, CaptionerModel, Modality
@@ -27,6 +35,16 @@ CAPTIONS = [
     "a jar lid was turned by the right robot",
     "the green bottle was partially poured by the left robot into the small gray circular bowl at the back",
 ]
+# Tags of the four captions (the role heads' targets in a grounded batch).
+TAGS = [
+    {"task": "pick", "action": "pick", "agent": "left robot", "color": "red", "object": "mug",
+     "direction": "front"},
+    {"task": "exchange", "action": "exchange", "agent1": "left robot", "agent2": "right robot",
+     "color": "blue", "object": "mug"},
+    {"task": "twist", "action": "twist", "agent": "right robot", "object": "jar lid"},
+    {"task": "pour", "action": "pour", "agent": "left robot", "color1": "green", "object1": "bottle",
+     "color2": "gray", "object2": "small circular bowl", "direction": "back", "quantity": "partially"},
+]  # fmt: skip
 VOCAB = Vocabulary.build(CAPTIONS)
 COMBOS = [(m, b) for m in ("both", "control", "image") for b in ("efficientnet_lite0", "cnn")]
 
@@ -41,6 +59,7 @@ def small_config(**overrides) -> CaptionerConfig:
         "cnn_channels": (8, 8, 16, 16),
         "vocab_size": len(VOCAB),
         "max_len": 27,
+        "grounded": False,
     }
     values.update(overrides)
     return CaptionerConfig(**values)
@@ -55,8 +74,18 @@ def make_batch(config: CaptionerConfig, B: int = 4, seed: int = 0) -> dict[str, 
         BATCH_IMAGES: torch.nn.functional.interpolate(
             torch.rand(B * config.n_images, 3, 4, 4, generator=g), size=config.image_size
         ).view(B, config.n_images, 3, config.image_size, config.image_size),
-        BATCH_JOINTS: torch.randn(B, config.n_joint_steps, config.joint_dim, generator=g),
+        BATCH_JOINTS: torch.randn(B, config.n_joint_steps, config.trace_dim, generator=g),
     }
+    if config.grounded:
+        batch[BATCH_GEOMETRY] = torch.randn(B, len(GEOMETRY_NAMES), generator=g)
+        batch[BATCH_ROLES] = torch.stack([role_targets(json.dumps(TAGS[i % len(TAGS)])) for i in range(B)])
+        batch[BATCH_HELD] = torch.randint(
+            0, 256, (B, 3, HELD_CROP, HELD_CROP), generator=g, dtype=torch.uint8
+        )
+        batch[BATCH_TARGET] = torch.randint(
+            0, 256, (B, 3, TARGET_CROP, TARGET_CROP), generator=g, dtype=torch.uint8
+        )
+        batch[BATCH_WHITE] = torch.full((B, 3), 250.0)
     if config.vocab_size == len(VOCAB):
         batch[BATCH_TOKENS] = torch.tensor([VOCAB.encode(c, config.max_len, truncate=True) for c in captions])
     return batch
@@ -141,18 +170,38 @@ def test_config_bad_values_raise(field, value):
     ],
 )
 def test_config_declares_data_needs(modality, backbone, keys):
-    config = CaptionerConfig(modality=modality, backbone=backbone)
+    config = CaptionerConfig(modality=modality, backbone=backbone, grounded=False)
     assert config.input_keys == keys
     assert config.train_keys == (*keys, BATCH_TOKENS)
     assert config.n_regions == 50 and config.regions_per_image == 25
     assert config.feature_dim == (1280 if backbone == "efficientnet_lite0" else 256)
 
 
+def test_grounded_config_declares_its_inputs_and_targets():
+    config = CaptionerConfig()  # grounded by default
+    assert config.input_keys == (
+        BATCH_REGIONS,
+        BATCH_JOINTS,
+        BATCH_GEOMETRY,
+        BATCH_HELD,
+        BATCH_TARGET,
+        BATCH_WHITE,
+    )
+    assert config.train_keys[-2:] == (BATCH_TOKENS, BATCH_ROLES) and config.trace_dim == 28
+    control = CaptionerConfig(modality="control")
+    assert control.input_keys == (BATCH_JOINTS, BATCH_GEOMETRY) and not control.uses_crops
+    image = CaptionerConfig(modality="image")
+    assert image.input_keys == (BATCH_REGIONS,) and image.trace_dim == 14 and image.open_slots
+    assert not CaptionerConfig.preset("thesis").grounded
+
+
 # -------------------------------------------------------------------------------------- forward/backward
-@pytest.mark.parametrize(("modality", "backbone"), COMBOS)
-def test_forward_backward_every_parameter_gets_gradient(modality, backbone):
+@pytest.mark.parametrize(
+    ("modality", "backbone", "grounded"), [(*c, g) for c in COMBOS for g in (False, True)]
+)
+def test_forward_backward_every_parameter_gets_gradient(modality, backbone, grounded):
     torch.manual_seed(0)
-    config = small_config(modality=modality, backbone=backbone)
+    config = small_config(modality=modality, backbone=backbone, grounded=grounded)
     model = CaptionerModel(config)
     model.train()
     batch = make_batch(config)
@@ -160,8 +209,9 @@ def test_forward_backward_every_parameter_gets_gradient(modality, backbone):
     assert loss.dim() == 0 and torch.isfinite(loss)
     assert math.isclose(scalars["loss"], loss.item()) and 0.0 <= scalars["token_acc"] <= 1.0
     assert scalars["n_tokens"] == sum(len(c.split()) + 1 for c in CAPTIONS)  # words + <eos>
-    # untrained: loss is near log(V)
-    assert abs(loss.item() - math.log(config.vocab_size)) < 1.0
+    # untrained: the caption loss is near log(V)
+    assert abs(scalars.get("caption_loss", scalars["loss"]) - math.log(config.vocab_size)) < 1.0
+    assert ("role_held_object" in scalars) == grounded
     loss.backward()
     without_grad = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert without_grad == []
@@ -268,10 +318,10 @@ def test_beam_attention_belongs_to_the_returned_sentence():
         token = out.tokens[:, t]
 
 
-def _overfit(config, steps=300):
+def _overfit(config, steps=300, vocab=VOCAB, batch=None):
     torch.manual_seed(0)
-    model = CaptionerModel(config, VOCAB)
-    batch = make_batch(config, B=4)
+    model = CaptionerModel(config, vocab)
+    batch = make_batch(config, B=4) if batch is None else batch
     optimizer = model.configure_optimizers(lr=3e-3)
     model.train()
     for step in range(steps):  # noqa: B007 (returned)
@@ -291,7 +341,12 @@ def _overfit(config, steps=300):
 def test_overfit_four_examples_then_decode_them(modality, backbone):
     # Default width (hidden 256, embedding 256, dropout 0.2); a short joint trace keeps it fast.
     config = CaptionerConfig(
-        modality=modality, backbone=backbone, n_joint_steps=16, vocab_size=len(VOCAB), image_size=64
+        modality=modality,
+        backbone=backbone,
+        n_joint_steps=16,
+        vocab_size=len(VOCAB),
+        image_size=64,
+        grounded=False,
     )
     model, batch, scalars, step = _overfit(config)
     assert scalars["loss"] < 0.02, f"loss {scalars['loss']} after {step + 1} steps"
@@ -446,7 +501,7 @@ def test_joint_statistics_travel_with_the_checkpoint(tmp_path, modality):
     config = small_config(modality=modality)
     model = CaptionerModel(config, VOCAB).eval()
     traces = 2.0 + torch.randn(50, config.n_joint_steps, config.joint_dim)
-    model.fit_data_statistics(traces, [])
+    model.fit_data_statistics(SimpleNamespace(joint_traces=lambda: traces))
     model.save_pretrained(tmp_path)
     loaded = CaptionerModel.from_pretrained(tmp_path)
     torch.testing.assert_close(loaded.model.joint_encoder.norm.mean, traces.mean(0))
@@ -454,5 +509,38 @@ def test_joint_statistics_travel_with_the_checkpoint(tmp_path, modality):
     assert loaded.generate(batch) == model.generate(batch)
     image_only = CaptionerModel(small_config(modality="image"), VOCAB)
     before = {k: v.clone() for k, v in image_only.state_dict().items()}
-    image_only.fit_data_statistics(traces, [])  # no joint encoder: nothing to fit
+    image_only.fit_data_statistics(SimpleNamespace(joint_traces=lambda: traces))  # nothing to fit
     assert all(torch.equal(before[k], v) for k, v in image_only.state_dict().items())
+
+
+@pytest.mark.slow  # a training loop
+def test_grounded_model_writes_open_slots_and_fills_them_with_its_roles():
+    from dataset_builder.language import generate, parse
+    from dataset_builder.language.roles import delexicalize
+
+    sentences = [generate(t, seed=0).canonical for t in TAGS]
+    opened = [delexicalize(s, t) for s, t in zip(sentences, TAGS, strict=True)]
+    vocab = Vocabulary.build(opened)
+    assert "<object>" in vocab and "mug" not in vocab  # values never enter the decoder's vocabulary
+    config = CaptionerConfig(n_joint_steps=16, vocab_size=len(vocab), hidden=64, embed_dim=32, dropout=0.0)
+    batch = make_batch(config, B=4)
+    batch[BATCH_TOKENS] = torch.tensor([vocab.encode(o, config.max_len) for o in opened])
+    model, batch, scalars, step = _overfit(config, steps=400, vocab=vocab, batch=batch)
+    assert scalars["caption_loss"] < 0.05 and scalars["role_loss"] < 0.05, scalars
+    assert model.generate(batch, strategy="beam") == [s.rstrip(".") for s in sentences]  # no punctuation
+    assert [parse(s) for s in model.generate(batch)] == TAGS
+    assert model.predict_tags(batch) == TAGS
+
+
+def test_relighting_changes_training_crops_only():
+    config = small_config(grounded=True, dropout=0.0)
+    model = CaptionerModel(config)
+    batch = make_batch(config, B=3)
+    model.eval()
+    memory = model.model.encode(batch)
+    first, again = (model.model.role_logits(batch, memory) for _ in range(2))
+    assert all(torch.equal(first[r], again[r]) for r in first)  # evaluation: the frames as recorded
+    model.train()  # no dropout anywhere (dropout=0): only the light differs between the two calls
+    lit, relit = (model.model.role_logits(batch, memory) for _ in range(2))
+    assert not torch.allclose(lit["held_color"], relit["held_color"])
+    assert torch.allclose(lit["agent"], relit["agent"])  # the trace roles see no crop

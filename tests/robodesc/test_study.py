@@ -1,4 +1,4 @@
-"""The study commands: Table 4.2 (five trained rows) and Table 4.3 at tiny scale, and the README section."""
+"""The study commands: Table 4.2 (rows x seeds, checkpoints chosen on val) and Table 4.3, tiny scale."""
 
 from __future__ import annotations
 
@@ -11,31 +11,37 @@ import draccus
 import pytest
 import torch
 
+from robodesc import study
 from robodesc.metrics import TAG_METRIC_KEYS
-from robodesc.study import ComparisonConfig, GeneralizationConfig, main, run_comparison
+from robodesc.study import ComparisonConfig, GeneralizationConfig, chosen_step, main, run_comparison
 from robodesc.study_report import (
     GENERALIZATION_NAMES,
     README_END,
     README_START,
     ROWS,
+    TABLE_ROWS,
     THESIS_TABLE_4_2,
     THESIS_TABLE_4_3,
     comparison_markdown,
     generalization_markdown,
+    mean_sd,
     results_section,
 )
 
 torch.set_num_threads(1)
+SEEDS = "--seeds=[0,1]"
 
 
 def _tiny(recorded, out: Path, *extra: str) -> list[str]:
     return [
         "comparison",
         f"--train.root={recorded.train}",
+        f"--val.root={recorded.val}",
         f"--test.root={recorded.test}",
         f"--output_dir={out}",
         "--scale.size=tiny",
         "--scale.steps=2",
+        "--scale.select_every=1",
         "--scale.episodes=3",
         "--scale.batch_size=4",
         "--warmup_steps=1",
@@ -49,12 +55,11 @@ def _tiny(recorded, out: Path, *extra: str) -> list[str]:
 @pytest.fixture(scope="module")
 def comparison(recorded, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("study")
-    assert main(_tiny(recorded, out)) == 0
+    assert (
+        main(_tiny(recorded, out, SEEDS, "--rows=[m2t_image,ours_control,ours_both,ours_both_no_relight]"))
+        == 0
+    )
     return out
-
-
-def _row_results(out: Path, key: str) -> dict:
-    return json.loads((out / "rows" / key / "eval" / "results.json").read_text())
 
 
 def _thesis_cells(md: str) -> list[list[float]]:
@@ -63,69 +68,109 @@ def _thesis_cells(md: str) -> list[list[float]]:
     return [[float(x) for x in re.findall(r"\((\d+\.\d+)\)", line)] for line in rows]
 
 
+def _table(rows: dict, best: str = "ours_both") -> dict:
+    return {
+        "train": "tr", "val": "v", "test": "t", "n_train_episodes": 9, "n_val_episodes": 3,
+        "n_test_episodes": 4, "seeds": [0, 1, 2], "best": best, "command": "c", "rows": rows,
+    }  # fmt: skip
+
+
+def _row(key: str, val_all: float, test_all: float) -> dict:
+    row = ROWS[key]
+    return {
+        "label": row.label, "ctrl": row.ctrl, "img": row.img, "ablation": row.ablation, "caption": {},
+        "thesis": THESIS_TABLE_4_2.get(key, dict.fromkeys(TAG_METRIC_KEYS)),
+        "val": dict.fromkeys(TAG_METRIC_KEYS, [val_all, 1.0]),
+        "test": {} if row.ablation else dict.fromkeys(TAG_METRIC_KEYS, [test_all, 2.0]),
+    }  # fmt: skip
+
+
 def test_the_thesis_tables_render_beside_ours_in_column_order():
-    assert list(THESIS_TABLE_4_2) == list(ROWS) and list(THESIS_TABLE_4_3) == list(GENERALIZATION_NAMES)
+    assert list(THESIS_TABLE_4_2) == list(TABLE_ROWS) and list(THESIS_TABLE_4_3) == list(GENERALIZATION_NAMES)
     for table in (THESIS_TABLE_4_2, THESIS_TABLE_4_3):
         for values in table.values():
             assert list(values) == list(TAG_METRIC_KEYS) and all(0.0 <= v <= 100.0 for v in values.values())
-    unmeasured = dict.fromkeys(TAG_METRIC_KEYS)  # a row without our numbers still shows the thesis'
-    comparison = {
-        "test": "t",
-        "n_test_episodes": 1,
-        "best": "ours_both",
-        "command": "c",
-        "rows": {
-            key: {
-                "label": row.label,
-                "ctrl": row.ctrl,
-                "img": row.img,
-                "caption": {},
-                "thesis": THESIS_TABLE_4_2[key],
-            }
-            | {"ours": {**unmeasured, "all": 1.0}}
-            for key, row in ROWS.items()
-        },
-    }
+    md = comparison_markdown(_table({k: _row(k, 50.0, 40.0) for k in TABLE_ROWS}))
+    assert _thesis_cells(md) == [[round(v, 2) for v in row.values()] for row in THESIS_TABLE_4_2.values()]
+    assert md.count("40.00 ± 2.00 (") == len(TABLE_ROWS) * len(TAG_METRIC_KEYS)  # test cells: mean ± sd
+    assert "3 training seeds (0, 1, 2)" in md and "chosen on v (3 episodes)" in md and "t (4 episodes)" in md
+    unmeasured = dict.fromkeys(TAG_METRIC_KEYS)
     generalization = {
-        "model": "m",
-        "command": "c",
+        "model": "m", "command": "c", "checkpoints": ["a", "b"],
         "sets": {
             key: {"label": label, "n_episodes": 3, "ours": unmeasured, "thesis": THESIS_TABLE_4_3[key]}
             for key, label in GENERALIZATION_NAMES.items()
         },
-    }
-    for md, table in (
-        (comparison_markdown(comparison), THESIS_TABLE_4_2),
-        (generalization_markdown(generalization), THESIS_TABLE_4_3),
-    ):
-        want = [[round(v, 2) for v in row.values()] for row in table.values()]
-        assert _thesis_cells(md) == want
-        assert md.count("– (") == len(table) * (len(TAG_METRIC_KEYS) - (table is THESIS_TABLE_4_2))
+    }  # fmt: skip
+    md = generalization_markdown(generalization)
+    assert _thesis_cells(md) == [[round(v, 2) for v in row.values()] for row in THESIS_TABLE_4_3.values()]
+    assert "over 2 training seeds" in md
+
+
+def test_mean_sd_and_the_chosen_step():
+    assert mean_sd([1.0, 3.0, None]) == (2.0, 1.0) and mean_sd([None]) is None
+    history = [
+        {"step": 1, "all": 10.0},
+        {"step": 2, "all": 30.0},
+        {"step": 3, "all": 30.0},
+        {"step": 4, "all": 5.0},
+    ]
+    assert chosen_step(history, 4) == 3 and chosen_step([], 7) == 7
+
+
+def test_the_best_row_is_chosen_on_val_where_val_and_test_disagree(monkeypatch, tmp_path, recorded):
+    # val ranks ours_control first, test ranks m2t_image first: the study must follow val
+    val = {"m2t_image": 40.0, "ours_control": 70.0, "ours_both": 60.0}
+    test = {"m2t_image": 90.0, "ours_control": 50.0, "ours_both": 80.0}
+
+    def fake_seed(key, seed, cfg, train_set):
+        scores = dict.fromkeys(TAG_METRIC_KEYS)
+        return {
+            "step": 1, "checkpoint": f"{key}/{seed}",
+            "val": {**scores, "all": val[key] + seed, "model": key, "n_episodes": 2, "per_task": {}},
+            "test": {**scores, "all": test[key] - seed, "model": key, "n_episodes": 2, "per_task": {}},
+        }  # fmt: skip
+
+    monkeypatch.setattr(study, "run_seed", fake_seed)
+    rows = "--rows=[m2t_image,ours_control,ours_both]"
+    cfg = draccus.parse(ComparisonConfig, args=_tiny(recorded, tmp_path, rows, "--seeds=[0,2]")[1:])
+    table = run_comparison(cfg)
+    assert table["best"] == "ours_control"
+    assert table["rows"]["ours_control"]["val"]["all"] == (71.0, 1.0)
+    assert table["rows"]["m2t_image"]["test"]["all"] == (89.0, 1.0)
+    assert "Best row on the validation split: ours_control" in (tmp_path / "comparison.md").read_text()
 
 
 @pytest.mark.slow  # a training loop
-def test_comparison_trains_five_rows_and_tabulates_them(comparison):
+def test_comparison_trains_rows_times_seeds_and_tabulates_them(comparison):
     table = json.loads((comparison / "comparison.json").read_text())
-    assert list(table["rows"]) == list(ROWS) and table["scale"]["size"] == "tiny"
+    assert list(table["rows"]) == ["m2t_image", "ours_control", "ours_both", "ours_both_no_relight"]
+    assert table["seeds"] == [0, 1] and table["n_val_episodes"] == 2 and table["n_test_episodes"] == 2
+    for key, row in table["rows"].items():
+        assert set(row["seeds"]) == {"0", "1"}
+        for seed, chosen in row["seeds"].items():
+            base = comparison / "rows" / key / f"seed{seed}"
+            history = json.loads((base / "chosen.json").read_text())
+            assert chosen["step"] in (1, 2) and Path(chosen["checkpoint"]).name == f"{chosen['step']:06d}"
+            val = json.loads((base / "eval_val" / "results.json").read_text())
+            assert val["n_episodes"] == 2 and history["val"]["all"] == val["all"]
+            assert (base / "eval_test" / "results.json").is_file() != ROWS[
+                key
+            ].ablation  # test never for ablations
+        files = [comparison / "rows" / key / f"seed{s}" / "eval_val" / "results.json" for s in (0, 1)]
+        vals = [json.loads(f.read_text())["all"] for f in files]
+        assert row["val"]["all"] == pytest.approx(mean_sd(vals))
+    assert table["rows"]["ours_both_no_relight"]["test"] == {}
+    assert table["best"] != "ours_both_no_relight"  # ablations never become the table's best row
+    train_cfg = json.loads(
+        (comparison / "rows" / "ours_both" / "seed1" / "train" / "train_config.json").read_text()
+    )
+    assert (
+        train_cfg["steps"] == 2 and train_cfg["dataset"]["episodes"] == [0, 1, 2] and train_cfg["seed"] == 1
+    )
+    assert train_cfg["model"]["hidden"] == 32 and train_cfg["val_dataset"]["root"].endswith("val")
     md = (comparison / "comparison.md").read_text()
-    lines = [
-        line for line in md.splitlines() if line.startswith("| ") and re.search(r"\d \(\d", line)
-    ]  # the rows of Table 4.2 (cells "ours (thesis)")
-    assert len(lines) == 5
-    for n, (key, row) in enumerate(table["rows"].items(), start=1):
-        results = _row_results(comparison, key)
-        assert row["ours"] == {k: results[k] for k in TAG_METRIC_KEYS}  # the numbers come from the evaluation
-        assert row["thesis"] == THESIS_TABLE_4_2[key]
-        assert results["n_episodes"] == 2 and results["beam_size"] == 5
-        assert lines[n - 1].startswith(f"| {n} | {ROWS[key].label} |")
-        assert f"{results['all']:.2f} ({THESIS_TABLE_4_2[key]['all']:.2f}) |" in lines[n - 1]
-    assert table["rows"]["m2t_ctrl"]["model"] == "m2t (both, d=32)"
-    assert table["rows"]["ours_control"]["model"] == "captioner (control, H=32)"
-    assert table["best"] == max(table["rows"], key=lambda k: table["rows"][k]["ours"]["all"])
-    # The scale reached training: 2 steps on the first 3 of the 4 training episodes.
-    train_cfg = json.loads((comparison / "rows" / "ours_both" / "train" / "train_config.json").read_text())
-    assert train_cfg["steps"] == 2 and train_cfg["dataset"]["episodes"] == [0, 1, 2]
-    assert train_cfg["model"]["hidden"] == 32
+    assert "Ablations of the both row, validation split only" in md and "Ours − relight" in md
 
 
 @pytest.mark.slow  # a training loop
@@ -135,34 +180,34 @@ def test_recorded_command_reproduces_the_config(comparison, recorded):
     assert args[:4] == ["python", "-m", "robodesc.study", "comparison"]
     cfg = draccus.parse(ComparisonConfig, args=args[4:])
     assert cfg.scale.steps == 2 and cfg.scale.size == "tiny" and cfg.test.root == str(recorded.test)
-    assert cfg.train.episodes is None and cfg.scale.episodes == 3 and cfg.caption_metrics is False
+    assert cfg.val.root == str(recorded.val) and cfg.seeds == [0, 1] and cfg.scale.episodes == 3
 
 
 @pytest.mark.slow  # a training loop
-def test_finished_rows_are_reused_not_retrained(comparison, recorded):
-    results = comparison / "rows" / "ours_image" / "eval" / "results.json"
+def test_finished_seeds_are_reused_not_retrained(comparison, recorded):
+    results = comparison / "rows" / "ours_control" / "seed0" / "eval_test" / "results.json"
     before = results.stat().st_mtime_ns
-    assert main(_tiny(recorded, comparison, "--rows=[ours_image,ours_both]")) == 0
+    assert main(_tiny(recorded, comparison, SEEDS, "--rows=[ours_control]")) == 0
     assert results.stat().st_mtime_ns == before
-    assert list(json.loads((comparison / "comparison.json").read_text())["rows"]) == [
-        "ours_image",
-        "ours_both",
-    ]
-    # Results of another scale are never mixed into a table.
-    with pytest.raises(
-        ValueError, match="Row ours_image .* other settings \\(scale differ\\); pass --rerun=true"
-    ):
+    with pytest.raises(ValueError, match="Row ours_control seed 0 .* other settings \\(scale differ\\)"):
         run_comparison(
             draccus.parse(
                 ComparisonConfig,
-                args=_tiny(recorded, comparison, "--rows=[ours_image]", "--scale.steps=3")[1:],
+                args=_tiny(recorded, comparison, SEEDS, "--rows=[ours_control]", "--scale.steps=3")[1:],
             )
         )
-    assert main(_tiny(recorded, comparison)) == 0  # restore the full table for the other tests
+    assert (
+        main(
+            _tiny(
+                recorded, comparison, SEEDS, "--rows=[m2t_image,ours_control,ours_both,ours_both_no_relight]"
+            )
+        )
+        == 0
+    )
 
 
 @pytest.mark.slow  # a training loop
-def test_generalization_evaluates_the_best_row_on_given_sets(comparison, recorded, tmp_path):
+def test_generalization_scores_every_seed_of_the_best_row(comparison, recorded, tmp_path):
     best = json.loads((comparison / "comparison.json").read_text())
     args = [
         "generalization",
@@ -175,38 +220,21 @@ def test_generalization_evaluates_the_best_row_on_given_sets(comparison, recorde
     ]
     assert main(args) == 0
     table = json.loads((tmp_path / "generalization.json").read_text())
-    assert table["checkpoint"] == best["rows"][best["best"]]["checkpoint"]
+    assert table["checkpoints"] == [s["checkpoint"] for s in best["rows"][best["best"]]["seeds"].values()]
     assert list(table["sets"]) == ["lighting", "motion_variation"]
-    # The command line carries only what applies to an evaluation (no training scale).
     assert "--scale." not in table["command"] and "--n_passes=100" in table["command"]
+    for key in ("lighting", "motion_variation"):
+        runs = [json.loads((tmp_path / "generalization" / key / f"model{k}" / "results.json").read_text())
+                for k in range(2)]  # fmt: skip
+        assert table["sets"][key]["ours"]["all"] == pytest.approx(mean_sd([r["all"] for r in runs]))
     md = (tmp_path / "generalization.md").read_text()
-    for key, number, label in (("lighting", 2, "Lighting"), ("motion_variation", 4, "Motion Variation")):
-        results = json.loads((tmp_path / "generalization" / key / "results.json").read_text())
-        assert table["sets"][key]["ours"] == {k: results[k] for k in TAG_METRIC_KEYS}
-        assert table["sets"][key]["thesis"] == THESIS_TABLE_4_3[key]
-        assert f"| {number} | {label} | 2 | " in md
-        assert f"{results['all']:.2f} ({THESIS_TABLE_4_3[key]['all']:.2f}) |" in md
-    assert "Cogent Action" not in md and "Object Variation" not in md
+    assert "| 2 | Lighting | 2 | " in md and "Cogent Action" not in md
 
-    section = results_section(tmp_path)  # only generalization.json here
-    assert section.startswith("## Results") and "Table 4.3" in section and "Table 4.2" not in section
     (tmp_path / "comparison.json").write_text((comparison / "comparison.json").read_text())
     assert main(["readme", f"--output_dir={tmp_path}"]) == 0
     section = (tmp_path / "results_section.md").read_text()
-    assert "Table 4.2" in section and "Table 4.3" in section
-    assert (
-        "python -m robodesc.study comparison " in section
-        and "python -m robodesc.study generalization " in section
-    )
-    assert "Scale: model size `tiny`, 2 steps of 4 samples" in section
-    # per-task "all" of every row, from its results.json
-    comparison_table = json.loads((comparison / "comparison.json").read_text())
-    assert "All (%) per task" in section and "| # | Model | Ctrl. | Img. | exchange | pick |" in section
-    for row in comparison_table["rows"].values():
-        results = json.loads(Path(row["results"]).read_text())
-        assert row["per_task"] == {t: m["all"] for t, m in results["per_task"].items()}
-
-    # --readme: only the block between the markers changes
+    assert section.startswith("## Results") and "Table 4.2" in section and "Table 4.3" in section
+    assert "checkpoints every 1 steps, the best on the validation split kept" in section
     readme = tmp_path / "README.md"
     readme.write_text(f"# Title\n\nbefore\n\n{README_START}\nold\n{README_END}\n\nafter\n")
     note = tmp_path / "note.md"
@@ -218,47 +246,18 @@ def test_generalization_evaluates_the_best_row_on_given_sets(comparison, recorde
     readme.write_text("# no markers\n")
     assert main(["readme", f"--output_dir={tmp_path}", f"--readme={readme}"]) == 2
     assert readme.read_text() == "# no markers\n"
-
-
-def test_caption_metric_table_when_present():
-    rows = {
-        key: {
-            "label": row.label,
-            "ctrl": row.ctrl,
-            "img": row.img,
-            "ours": dict.fromkeys(TAG_METRIC_KEYS, 50.0),
-            "thesis": THESIS_TABLE_4_2[key],
-            "caption": {
-                "bleu1": 0.1234,
-                "bleu2": 0.2,
-                "bleu3": 0.3,
-                "bleu4": 0.4,
-                "meteor": 0.5,
-                "rouge_l": 0.6,
-            },
-        }
-        for key, row in ROWS.items()
-    }
-    rows["ours_both"]["ours"]["all"] = 60.0
-    md = comparison_markdown(
-        {"test": "t", "n_test_episodes": 1, "rows": rows, "best": "ours_both", "command": "c"}
-    )
-    assert "| # | Model | Ctrl. | Img. | BLEU-1 | BLEU-2 | BLEU-3 | BLEU-4 | METEOR | ROUGE-L |" in md
-    assert "CIDEr-D |" not in md and md.count("| 0.1234 |") == 5
-    assert "Best row: ours_both (All 60.00)" in md
+    assert "Table 4.3" in results_section(tmp_path)
 
 
 def test_bad_arguments_are_refused(recorded, tmp_path, caplog):
     with pytest.raises(ValueError, match="`rows`"):
-        ComparisonConfig(train=None, test=None, rows=["m2t_video"])
+        ComparisonConfig(train=None, val=None, test=None, rows=["m2t_video"])
+    with pytest.raises(ValueError, match="`seeds`"):
+        ComparisonConfig(train=None, val=None, test=None, seeds=[1, 1])
     with pytest.raises(ValueError, match="`sets` needs at least one"):
         GeneralizationConfig(checkpoint="x")
-    args = [
-        "comparison",
-        f"--train.root={recorded.train}",
-        f"--test.root={recorded.test}",
-        "--scale.size=huge",
-    ]
+    args = ["comparison", f"--train.root={recorded.train}", f"--val.root={recorded.val}",
+            f"--test.root={recorded.test}", "--scale.size=huge"]  # fmt: skip
     assert main(args) == 2 and "`size` must be one of" in caplog.text
     assert main(["tables"]) == 2
     assert main(["readme", f"--output_dir={tmp_path}"]) == 2  # no study output there

@@ -56,13 +56,14 @@ def test_train_writes_loadable_checkpoints(tiny_config, tiny_model, tmp_path):
     traces = torch.stack(
         [resample_joints(index.joints(i), model.config.n_joint_steps) for i in range(len(index))]
     )
-    norm = model.model.joint_encoder.norm
-    torch.testing.assert_close(norm.mean, traces.mean(0))
-    # The tag classes and which actions have which keys come from the training tags.
-    tags = [json.loads(t) for t in index.tags]
-    actions = sorted({t["action"] for t in tags})
-    assert model.config.tag_classes["action"] == actions == model.config.tag_tasks["action"]
-    assert model.config.tag_classes["object"] == sorted({t["object"] for t in tags})
+    norm = model.model.joint_encoder.norm  # joints first, then the grounded model's Cartesian part
+    torch.testing.assert_close(norm.mean[:, :14], traces.mean(0))
+    # The event geometry's statistics too; the role heads' classes are the schema's, not the data's.
+    from robodesc.data.grounding import Grounding
+
+    geometry = Grounding.load(index, progress=False).geometry
+    torch.testing.assert_close(model.model.roles.geometry_mean, geometry.mean(0))
+    assert model.model.roles.heads["held_object"].out_features == 7  # 5 objects + 2 lids, for every task
 
 
 @pytest.mark.parametrize(

@@ -29,7 +29,7 @@ class AdditiveAttention(nn.Module):
         super().__init__()
         self.query_proj = nn.Linear(hidden, hidden)  # W_q, b_q
         self.key_proj = nn.Linear(hidden, hidden)  # W_k, b_k
-        self.score = nn.Linear(hidden, 1)  # W_v, b_v
+        self.score = nn.Linear(hidden, 1, bias=False)  # W_v (b_v cancels in the softmax: left out)
 
     def project_keys(self, values: Tensor) -> Tensor:
         """(B, N, H) values -> (B, N, H) keys; call once per sequence."""
@@ -67,7 +67,7 @@ class ContextSelfAttention(nn.Module):
         super().__init__()
         self.query_proj = nn.Linear(hidden, hidden)
         self.key_proj = nn.Linear(hidden, hidden)
-        self.score = nn.Linear(hidden, 1)
+        self.score = nn.Linear(hidden, 1, bias=False)  # W_v (b_v cancels in the softmax: left out)
 
     def forward(self, contexts: Tensor) -> tuple[Tensor, Tensor]:
         """Pool the context set.
@@ -139,19 +139,19 @@ class JointEncoder(nn.Module):
     def __init__(self, config: CaptionerConfig) -> None:
         super().__init__()
         self.config = config
-        self.norm = JointNormalizer(config.n_joint_steps, config.joint_dim)
-        self.proj = nn.Linear(config.joint_dim, config.hidden)
+        self.norm = JointNormalizer(config.n_joint_steps, config.trace_dim)
+        self.proj = nn.Linear(config.trace_dim, config.hidden)
         self.dropout = nn.Dropout(config.dropout)
         self.gru = nn.GRU(config.hidden, config.hidden, batch_first=True)
-        n_flat = config.n_joint_steps * config.joint_dim
+        n_flat = config.n_joint_steps * config.trace_dim
         self.summary = nn.Linear(n_flat, config.hidden) if config.trace_summary else None
 
     def forward(self, joints: Tensor) -> tuple[Tensor, Tensor]:
-        """Encode (B, T, 14) joints into J_e (B, T, H) and J_hidden (B, H)."""
+        """Encode (B, T, D) traces into J_e (B, T, H) and J_hidden (B, H)."""
         cfg = self.config
-        if joints.dim() != 3 or tuple(joints.shape[1:]) != (cfg.n_joint_steps, cfg.joint_dim):
+        if joints.dim() != 3 or tuple(joints.shape[1:]) != (cfg.n_joint_steps, cfg.trace_dim):
             raise ValueError(
-                f"`{BATCH_JOINTS}` must be (B, {cfg.n_joint_steps}, {cfg.joint_dim}). "
+                f"`{BATCH_JOINTS}` must be (B, {cfg.n_joint_steps}, {cfg.trace_dim}). "
                 f"Got {tuple(joints.shape)}."
             )
         z = self.norm(joints)  # (B, T, D)

@@ -8,9 +8,19 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import ClassVar
 
-from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS, BATCH_TAGS, BATCH_TOKENS
+from robodesc.constants import (
+    BATCH_GEOMETRY,
+    BATCH_HELD,
+    BATCH_IMAGES,
+    BATCH_JOINTS,
+    BATCH_REGIONS,
+    BATCH_ROLES,
+    BATCH_TARGET,
+    BATCH_TOKENS,
+    BATCH_WHITE,
+)
+from robodesc.data.grounding import CARTESIAN_DIM
 from robodesc.models.backbones import EfficientNetLite0Regions
-from robodesc.models.captioner.tags import tag_classes_of, tag_tasks_of
 from robodesc.models.configuration import ModelConfig, RegionGrid
 
 
@@ -66,30 +76,18 @@ class CaptionerConfig(RegionGrid, ModelConfig):
             one step the attention can pick.
         joint_max_pool: Append the element-wise max over time of the joint GRU's outputs to them and add it
             to the start state: the GRU's last state forgets what happened mid-trace (how far Pour tilted).
-        tag_head: Auxiliary heads name every tag (agent, object, quantity, ...) from the encoder memory with
-            a loss of their own, and the decoder attends to their soft answers: a tag decided by one word
-            of one task gets too little of the caption loss to be learnt. Active once ``tag_classes`` is set.
-        tag_loss_weight: Weight of the tag heads' loss beside the caption loss.
-        tag_trace_width: Width of the tag heads' own GRU reader of the standardised trace (max-pooled over
-            time); 0 leaves it out. Only with joints.
-        tag_trace_probe: Add a linear map of the whole standardised trace (and its max and min over time)
-            straight to the heads' logits, where a linear read of the trace is not squashed by a tanh.
-            Only with joints.
-        tag_probe_loss: Give that trace probe a loss of its own, so it learns what the trace tells even where
-            the image path already fits the training frames. Only with ``tag_trace_probe``.
-        tag_copy: Add the heads' answers to the word logits (``sum_k gate_k W_k log p_k``, the gate read off
-            the decoder state), so a key the heads know reaches its word without passing the attention.
         image_dropout: Probability that all image regions of a training example are zeroed (never at
             inference), so the trace must carry what it can tell. Only with ``modality == "both"``.
-        tag_classes: ``{tag key: values}`` of the training set, set by ``robodesc.train``.
-        tag_tasks: ``{tag key: actions whose episodes have it}`` of the training set, set by
-            ``robodesc.train``; the trace probes' word bar applies a key only within its actions.
-        trace_probe: Fitted trace probes (``robodesc.models.captioner.trace_probe``) decide, at decoding,
-            the keys the joint trace fixes (what was held, how much was poured): one softmax regression per
-            (task, key), fitted on the training episodes before training (no effect on the weights); where
-            it answers, the words of the key's other values are barred. Needs joints, tag heads and
-            ``tag_tasks``; switched off for one evaluation with ``--off=[trace_probe]``.
-        trace_probe_min_accuracy: Cross-validated accuracy (0..1) a (task, key) probe needs to answer.
+        grounded: Role heads name each role of the episode (``dataset_builder.language.roles``: what was
+            held, its colour, the bowl, who, where, how much) with one classifier per role shared by every
+            task, over the values the schema admits for the task; what was held and its colour are read
+            from crops of the start frame where the first grasp happened, read off the trace by forward
+            kinematics (``robodesc.data.grounding``); the trace gains a Cartesian part. The decoder writes
+            the sentence with its value slots open (``<object>``) and they are filled from the heads'
+            answers, so no decoder state ties a value to the task it was trained with.
+        role_loss_weight: Weight of the role heads' loss beside the caption loss.
+        relight: Re-light the crops at random in training (tint, intensity, ambient floor, contrast).
+        crop_dim: Width of each crop's encoding.
     """
 
     # "both" | "control" | "image"
@@ -124,28 +122,16 @@ class CaptionerConfig(RegionGrid, ModelConfig):
     trace_summary: bool = True
     # Max over time of the joint GRU's outputs beside them (not in the thesis)
     joint_max_pool: bool = True
-    # Auxiliary tag heads whose answers the decoder attends to (not in the thesis)
-    tag_head: bool = True
-    # Weight of the tag loss beside the caption loss
-    tag_loss_weight: float = 1.0
-    # Width of the tag heads' own GRU reader of the joint trace (0 = none)
-    tag_trace_width: int = 64
-    # Linear map of the whole standardised trace added to the tag heads' logits
-    tag_trace_probe: bool = True
-    # A loss of its own for the heads' trace probe
-    tag_probe_loss: bool = True
-    # The heads' log-probabilities added to the word logits through a per-step gate (not in the thesis)
-    tag_copy: bool = True
     # Probability of zeroing all image regions of a training example (modality dropout, not in the thesis)
     image_dropout: float = 0.3
-    # Tag key -> values of the training set (set by robodesc.train; not a command-line option)
-    tag_classes: dict[str, list[str]] | None = None
-    # Tag key -> actions that have it (set by robodesc.train; not a command-line option)
-    tag_tasks: dict[str, list[str]] | None = None
-    # Fitted trace probes decide the keys the trace fixes (object held, quantity poured) at decoding
-    trace_probe: bool = True
-    # Cross-validated accuracy a (task, key) trace probe needs before it answers
-    trace_probe_min_accuracy: float = 0.9
+    # Role heads on grounded crops and geometry; the decoder writes open value slots (not in the thesis)
+    grounded: bool = True
+    # Weight of the role heads' loss beside the caption loss
+    role_loss_weight: float = 1.0
+    # Random re-lighting of the crops in training
+    relight: bool = True
+    # Width of each crop's encoding
+    crop_dim: int = 128
 
     PRESETS: ClassVar[dict[str, dict[str, object]]] = {
         "cpu": {},
@@ -155,11 +141,8 @@ class CaptionerConfig(RegionGrid, ModelConfig):
             "n_joint_steps": 270,
             "trace_summary": False,
             "joint_max_pool": False,
-            "tag_head": False,
-            "tag_copy": False,
-            "tag_probe_loss": False,
             "image_dropout": 0.0,
-            "trace_probe": False,
+            "grounded": False,
         },
     }
 
@@ -186,53 +169,18 @@ class CaptionerConfig(RegionGrid, ModelConfig):
         self._check_additions()
 
     def _check_additions(self) -> None:
-        """Validate the fields of our additions (tag heads, image dropout, trace probes)."""
-        if isinstance(self.tag_trace_width, bool) or not isinstance(self.tag_trace_width, int):
-            raise ValueError(f"`tag_trace_width` must be an integer >= 0. Got {self.tag_trace_width!r}.")
-        if self.tag_trace_width < 0:
-            raise ValueError(f"`tag_trace_width` must be an integer >= 0. Got {self.tag_trace_width!r}.")
+        """Validate the fields of our additions."""
         p = self.image_dropout
         if isinstance(p, bool) or not isinstance(p, int | float) or not 0 <= p < 1:
             raise ValueError(f"`image_dropout` must be a number in [0, 1). Got {self.image_dropout!r}.")
-        w = self.tag_loss_weight
+        w = self.role_loss_weight
         if isinstance(w, bool) or not isinstance(w, int | float) or w < 0:
-            raise ValueError(f"`tag_loss_weight` must be a number >= 0. Got {self.tag_loss_weight!r}.")
-        m = self.trace_probe_min_accuracy
-        if isinstance(m, bool) or not isinstance(m, int | float) or not 0 < m <= 1:
-            raise ValueError(f"`trace_probe_min_accuracy` must be a number in (0, 1]. Got {m!r}.")
-        if self.tag_classes is not None:
-            ok = isinstance(self.tag_classes, dict) and all(
-                isinstance(k, str)
-                and isinstance(v, list | tuple)
-                and bool(v)
-                and all(isinstance(x, str) for x in v)
-                for k, v in self.tag_classes.items()
-            )
-            if not ok or not self.tag_classes:
-                raise ValueError(
-                    "`tag_classes` must map tag keys to non-empty lists of values, e.g. "
-                    f"{{'agent': ['left robot', 'right robot']}}. Got {self.tag_classes!r}."
-                )
-            self.tag_classes = {k: list(v) for k, v in self.tag_classes.items()}
-        if self.tag_tasks is not None:
-            tasks = self.tag_tasks
-            if not isinstance(tasks, dict) or not all(
-                isinstance(v, list | tuple) and all(isinstance(x, str) for x in v) for v in tasks.values()
-            ):
-                raise ValueError(
-                    f"`tag_tasks` must map tag keys to lists of actions, e.g. {{'quantity': ['pour']}}. "
-                    f"Got {self.tag_tasks!r}."
-                )
-            self.tag_tasks = {k: list(v) for k, v in self.tag_tasks.items()}
+            raise ValueError(f"`role_loss_weight` must be a number >= 0. Got {self.role_loss_weight!r}.")
+        self.check_positive_ints("crop_dim")
 
     def for_training_data(self, vocab_size: int, tags: Sequence[str]) -> CaptionerConfig:
-        """This config with the vocabulary size and, with tag heads, the training tags' classes and tasks."""
-        fields: dict[str, object] = {"vocab_size": vocab_size}
-        if self.tag_head and self.tag_classes is None:
-            fields["tag_classes"] = tag_classes_of(tags)
-        if self.tag_head and self.tag_tasks is None:
-            fields["tag_tasks"] = tag_tasks_of(tags)
-        return dataclasses.replace(self, **fields)
+        """This config with the vocabulary's size (the role heads' classes come from the schema)."""
+        return dataclasses.replace(self, vocab_size=vocab_size)
 
     @property
     def label(self) -> str:
@@ -251,20 +199,24 @@ class CaptionerConfig(RegionGrid, ModelConfig):
         return self.modality in (Modality.BOTH, Modality.CONTROL)
 
     @property
-    def uses_tag_head(self) -> bool:
-        """Whether the model has tag heads (switched on and given the training set's tag classes)."""
-        return self.tag_head and bool(self.tag_classes)
+    def uses_crops(self) -> bool:
+        """Whether the role heads read crops (grounded, with images and the trace that places them)."""
+        return self.grounded and self.uses_images and self.uses_joints
 
     @property
-    def uses_trace_probe(self) -> bool:
-        """Whether the model has trace probes (on, with joints, tag heads, an action key and tag_tasks)."""
-        return (
-            self.trace_probe
-            and self.uses_joints
-            and self.uses_tag_head
-            and "action" in self.tag_classes
-            and self.tag_tasks is not None
-        )
+    def open_slots(self) -> bool:
+        """Whether captions are written with their value slots open (``dataset_builder.language.roles``)."""
+        return self.grounded
+
+    @property
+    def cartesian_trace(self) -> bool:
+        """Whether the trace the model reads carries the Cartesian part (``robodesc.data.grounding``)."""
+        return self.grounded and self.uses_joints
+
+    @property
+    def trace_dim(self) -> int:
+        """Values per step of the trace the model reads: the joints, plus the Cartesian part if grounded."""
+        return self.joint_dim + (CARTESIAN_DIM if self.cartesian_trace else 0)
 
     @property
     def needs_regions(self) -> bool:
@@ -293,9 +245,13 @@ class CaptionerConfig(RegionGrid, ModelConfig):
             keys.append(BATCH_IMAGES)
         if self.uses_joints:
             keys.append(BATCH_JOINTS)
+        if self.cartesian_trace:
+            keys.append(BATCH_GEOMETRY)
+        if self.uses_crops:
+            keys += [BATCH_HELD, BATCH_TARGET, BATCH_WHITE]
         return tuple(keys)
 
     @property
     def train_keys(self) -> tuple[str, ...]:
-        """Batch keys the model reads for training (the tags too, with tag heads)."""
-        return (*self.input_keys, BATCH_TOKENS, *((BATCH_TAGS,) if self.uses_tag_head else ()))
+        """Batch keys the model reads for training (the role targets too, when grounded)."""
+        return (*self.input_keys, BATCH_TOKENS, *((BATCH_ROLES,) if self.grounded else ()))

@@ -18,10 +18,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dataset_builder.language.roles import Role, admissible, role_values
+from dataset_builder.language.roles import ROLES, Role, admissible, role_values
 from dataset_builder.language.schema import Task
 
-ROLES = tuple(Role)
 ACTIONS = tuple(t.value for t in Task)  # order of the action role's values
 # Roles read from the crops; the rest from the trace encoding and the geometry.
 HELD_ROLES = (Role.HELD_OBJECT, Role.HELD_COLOR)
@@ -107,49 +106,58 @@ class RoleHeads(nn.Module):
     """One classifier per role, shared by every task (module docstring).
 
     Args:
-        trace_dim: Size of the trace encoding the trace roles read.
-        geometry_dim: Size of the (standardised) event geometry.
+        trunk_dim: Size of the encoding the trace roles read (the trace encoding and the geometry).
         crop_dim: Size of each crop's encoding.
-        hidden: Width of the trace roles' hidden layer.
+        crops: Whether the held and target roles read crops; without them they read the trunk too.
+        geometry_dim: Size of the event geometry standardised here (0: none).
+        hidden: Width of the trunk's hidden layer.
         dropout: Dropout before every classifier.
     """
 
-    def __init__(self, trace_dim: int, geometry_dim: int, crop_dim: int = 128, hidden: int = 128,
-                 dropout: float = 0.1) -> None:  # fmt: skip
+    def __init__(self, trunk_dim: int, crop_dim: int = 128, crops: bool = True, geometry_dim: int = 0,
+                 hidden: int = 128, dropout: float = 0.1) -> None:  # fmt: skip
         super().__init__()
-        self.held = CropEncoder(out_dim=crop_dim)
-        self.target = CropEncoder(out_dim=crop_dim)
-        self.trunk = nn.Sequential(
-            nn.Linear(trace_dim + geometry_dim, hidden), nn.ReLU(), nn.Dropout(dropout)
-        )
+        self.held = CropEncoder(out_dim=crop_dim) if crops else None
+        self.target = CropEncoder(out_dim=crop_dim) if crops else None
+        self.trunk = nn.Sequential(nn.Linear(trunk_dim, hidden), nn.ReLU(), nn.Dropout(dropout))
         self.drop = nn.Dropout(dropout)
         self.heads = nn.ModuleDict()
         for role in ROLES:
-            width = crop_dim if role in HELD_ROLES + TARGET_ROLES else hidden
+            width = crop_dim if crops and role in HELD_ROLES + TARGET_ROLES else hidden
             self.heads[role.value] = nn.Linear(width, len(role_values(role)))
         for role, mask in admissible_masks().items():
             self.register_buffer(f"admissible_{role.value}", mask, persistent=False)
+        self.register_buffer("geometry_mean", torch.zeros(geometry_dim))
+        self.register_buffer("geometry_std", torch.ones(geometry_dim))
+
+    @torch.no_grad()
+    def fit_geometry(self, geometry: Tensor) -> None:
+        """Standardisation of the event geometry from the training episodes' (N, G)."""
+        self.geometry_mean.copy_(geometry.mean(0))
+        self.geometry_std.copy_(geometry.std(0, unbiased=False).clamp_min(1e-3))
+
+    def standardise_geometry(self, geometry: Tensor) -> Tensor:
+        """(B, G) event geometry -> standardised (identity before ``fit_geometry``)."""
+        return (geometry - self.geometry_mean) / self.geometry_std
 
     def mask(self, role: Role) -> Tensor:
         """(n_actions, n_values) admissible values of `role` per action."""
         return getattr(self, f"admissible_{role.value}")
 
-    def forward(self, held: Tensor, target: Tensor, trace: Tensor, geometry: Tensor) -> dict[Role, Tensor]:
-        """Role logits, before any admissibility mask.
+    def forward(self, trunk: Tensor, held: Tensor | None = None, target: Tensor | None = None) -> dict:
+        """Role logits ``{role: (B, n_values)}``, before any admissibility mask.
 
         Args:
-            held: (B, 3, h, w) white-balanced held-object crops.
-            target: (B, 3, h', w') white-balanced crops under the largest turn.
-            trace: (B, trace_dim) trace encoding.
-            geometry: (B, geometry_dim) standardised event geometry.
-
-        Returns:
-            {role: (B, n_values) logits}.
+            trunk: (B, trunk_dim) trace encoding and standardised geometry.
+            held: (B, 3, h, w) white-balanced held-object crops (with ``crops``).
+            target: (B, 3, h', w') white-balanced crops under the largest turn (with ``crops``).
         """
-        h = self.drop(self.held(held))  # (B, crop_dim)
-        t = self.drop(self.target(target))  # (B, crop_dim)
-        z = self.trunk(torch.cat([trace, geometry], dim=1))  # (B, hidden)
-        feats = dict.fromkeys(HELD_ROLES, h) | dict.fromkeys(TARGET_ROLES, t)
+        z = self.trunk(trunk)  # (B, hidden)
+        feats: dict[Role, Tensor] = {}
+        if self.held is not None:
+            h = self.drop(self.held(held))  # (B, crop_dim)
+            t = self.drop(self.target(target))  # (B, crop_dim)
+            feats = dict.fromkeys(HELD_ROLES, h) | dict.fromkeys(TARGET_ROLES, t)
         return {r: self.heads[r.value](feats.get(r, z)) for r in ROLES}
 
     def masked(self, logits: dict[Role, Tensor], action: Tensor) -> dict[Role, Tensor]:
@@ -187,4 +195,6 @@ class RoleHeads(nn.Module):
             ce = nn.functional.cross_entropy(x[~single], targets[keep, j][~single])
             total, n = total + ce, n + 1
             parts[f"role_{role.value}"] = float(ce.detach())
-        return total / max(n, 1), parts
+        # Every head in the graph even when the batch gives it nothing to learn (DDP needs every gradient).
+        unused = sum(x.sum() for x in logits.values()) * 0.0
+        return total / max(n, 1) + unused, parts
