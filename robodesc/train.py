@@ -317,7 +317,7 @@ def train(cfg: TrainConfig) -> TrainResult:
 
 def log_step(step: int, total: int, loss: float, metrics: dict[str, float], rate: float) -> None:
     """Log the training metrics of a logging window."""
-    tag_acc = f" tag_acc {metrics['tag_acc']:.3f}" if "tag_acc" in metrics else ""
+    tag_acc = f" role_loss {metrics['role_loss']:.3f}" if "role_loss" in metrics else ""
     logger.info(
         "step %d/%d loss %.4f token_acc %.3f%s lr %.2e grad_norm %.2f %.1f samples/s",
         *(step, total, loss, metrics["token_acc"], tag_acc),
