@@ -11,13 +11,25 @@ tag-metric target of a real training run is measured by ``bench/time_to_target.p
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 
 import draccus
 import torch
 
-from robodesc.constants import BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
+from robodesc.constants import (
+    BATCH_GEOMETRY,
+    BATCH_HELD,
+    BATCH_JOINTS,
+    BATCH_REGIONS,
+    BATCH_ROLES,
+    BATCH_TARGET,
+    BATCH_TOKENS,
+    BATCH_WHITE,
+)
+from robodesc.data.dataset import role_targets
+from robodesc.data.grounding import GEOMETRY_NAMES, HELD_CROP, TARGET_CROP
 from robodesc.data.vocab import EOS_ID, SOS_ID
 from robodesc.models import make_model
 from robodesc.models.captioner import CaptionerConfig
@@ -41,17 +53,33 @@ class BenchConfig:
     vocab_size: int = 96
 
 
+# One Pour episode's tags: the role targets of every synthetic example.
+TAGS = {
+    "task": "pour", "action": "pour", "agent": "left robot", "color1": "red", "object1": "mug",
+    "color2": "blue", "object2": "big square bowl", "direction": "front", "quantity": "fully",
+}  # fmt: skip
+
+
 def make_batch(cfg: CaptionerConfig, batch_size: int, words: int) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(0)
     tokens = torch.zeros(batch_size, cfg.max_len, dtype=torch.long)
     tokens[:, 0] = SOS_ID
     tokens[:, 1 : words + 1] = torch.randint(4, cfg.vocab_size, (batch_size, words), generator=g)
     tokens[:, words + 1] = EOS_ID
-    return {
+    batch = {
         BATCH_REGIONS: torch.rand(batch_size, cfg.n_regions, cfg.feature_dim, generator=g) * 3,
-        BATCH_JOINTS: torch.randn(batch_size, cfg.n_joint_steps, cfg.joint_dim, generator=g),
+        BATCH_JOINTS: torch.randn(batch_size, cfg.n_joint_steps, cfg.trace_dim, generator=g),
         BATCH_TOKENS: tokens,
     }
+    if cfg.grounded:  # the grounding a grounded model reads, at its shapes (the values do not matter)
+        batch[BATCH_GEOMETRY] = torch.randn(batch_size, len(GEOMETRY_NAMES), generator=g)
+        batch[BATCH_HELD] = torch.randint(0, 256, (batch_size, 3, HELD_CROP, HELD_CROP), dtype=torch.uint8)
+        batch[BATCH_TARGET] = torch.randint(
+            0, 256, (batch_size, 3, TARGET_CROP, TARGET_CROP), dtype=torch.uint8
+        )
+        batch[BATCH_WHITE] = torch.full((batch_size, 3), 250.0)
+        batch[BATCH_ROLES] = torch.stack([role_targets(json.dumps(TAGS)) for _ in range(batch_size)])
+    return batch
 
 
 def bench_preset(name: str, bench: BenchConfig) -> dict[str, float]:
