@@ -16,7 +16,7 @@ from importlib import resources
 from pathlib import Path
 
 from dataset_builder import features as F
-from dataset_builder.record import integrator_of
+from dataset_builder.provenance import integrator_of
 
 LICENSE = "apache-2.0"
 

@@ -22,19 +22,25 @@ import logging
 import math
 import os
 import shutil
+import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TextIO
 
 from datatrove.pipeline.base import PipelineStep
 
 from dataset_builder import features as F
+from dataset_builder.record_config import RecordConfig, RecordError, RecordMismatchError
+from dataset_builder.root_guard import check_sharded, claim_root
 
 logger = logging.getLogger(__name__)
 SHARD_STATS = (
     "robodesc_shard_stats.json"  # per shard: episodes, attempts, failures, timings (summed over runs)
 )
+TERMINAL_LOG = "recorder.log"  # in the shards' log folder: what the workers wrote to stderr
 
 
 def shard_dir(root: Path) -> Path:
@@ -45,6 +51,12 @@ def shard_dir(root: Path) -> Path:
 def n_shards(episodes: int, shard_size: int) -> int:
     """Number of shards of a recording."""
     return math.ceil(episodes / shard_size)
+
+
+def shard_configs(cfg: RecordConfig) -> list[RecordConfig]:
+    """The RecordConfig of every shard of the sharded recording `cfg`."""
+    step = RecordShard(dataclasses.asdict(cfg) | {"root": str(cfg.dataset_root())})
+    return [step.shard_config(r) for r in range(n_shards(cfg.episodes, cfg.shard_size))]
 
 
 class RecordShard(PipelineStep):
@@ -59,8 +71,6 @@ class RecordShard(PipelineStep):
 
     def shard_config(self, rank: int):
         """The RecordConfig of shard `rank`."""
-        from dataset_builder.record import RecordConfig
-
         c = dict(self.config)
         size, total = c["shard_size"], c["episodes"]
         first = c["first_slot"] + rank * size
@@ -77,7 +87,7 @@ class RecordShard(PipelineStep):
 
     def run(self, data=None, rank: int = 0, world_size: int = 1):
         """Records the shard (resuming it, or re-recording it when its files are unreadable)."""
-        from dataset_builder.record import RecordMismatchError, record
+        from dataset_builder.recorder import record
 
         cfg = self.shard_config(rank)
         worlds = worker_worlds(cfg.camera_size, cfg.carry_particles)
@@ -168,12 +178,12 @@ def shards_done(cfg) -> tuple[int, int, int]:
     return episodes, ok, tries
 
 
-def watch_progress(cfg, stop: threading.Event, every_s: float = 5.0) -> None:
-    """A progress bar (episodes written, success rate, ETA) over the shards, until `stop` is set."""
+def watch_progress(cfg, stop: threading.Event, file: TextIO | None = None, every_s: float = 5.0) -> None:
+    """A progress bar (episodes written, success rate, ETA) over the shards on `file`, until `stop` is set."""
     from tqdm import tqdm
 
     start, _, _ = shards_done(cfg)
-    with tqdm(total=cfg.episodes, initial=start, desc="recording (shards)", unit="ep") as bar:
+    with tqdm(total=cfg.episodes, initial=start, desc="recording (shards)", unit="ep", file=file) as bar:
         while True:
             episodes, ok, tries = shards_done(cfg)
             bar.update(max(0, episodes - bar.n))
@@ -186,7 +196,7 @@ def watch_progress(cfg, stop: threading.Event, every_s: float = 5.0) -> None:
 def shard_summary(cfg, root: Path, wall_s: float):
     """The RecordSummary of a sharded recording, from the shards' stats files."""
     from dataset_builder.language.schema import Task
-    from dataset_builder.record import RecordSummary
+    from dataset_builder.recorder import RecordSummary
 
     summary = RecordSummary(root=root, wall_s=wall_s)
     for shard in _shard_roots(cfg):
@@ -237,16 +247,10 @@ def merge_shards(cfg) -> Path:
 
     from cards.dataset_card import write_dataset_card
     from dataset_builder.language_rows import write_task_aug_rows
-    from dataset_builder.record import (
-        RecordError,
-        RecordMismatchError,
-        check_same_physics,
-        write_provenance,
-    )
+    from dataset_builder.provenance import check_same_physics, write_provenance
 
     root = cfg.dataset_root()
-    step = RecordShard(dataclasses.asdict(cfg) | {"root": str(root)})
-    shards = [step.shard_config(r) for r in range(n_shards(cfg.episodes, cfg.shard_size))]
+    shards = shard_configs(cfg)
     codecs: dict[str, list[str]] = {}
     for s in shards:
         prov = json.loads((s.dataset_root() / "meta" / F.PROVENANCE_FILE).read_text())
@@ -288,23 +292,66 @@ def merge_shards(cfg) -> Path:
     return root
 
 
-def record_sharded(cfg, local: bool = True, progress: bool = True) -> Path | None:
-    """Runs (or resumes) a sharded recording; merges when all shards are done (local runs)."""
+@contextlib.contextmanager
+def stderr_to_log(path: Path) -> Iterator[TextIO]:
+    """Sends stderr (fd 2) of this process, and of the workers it starts, to `path` for the block.
+
+    datatrove's workers log every shard's pipeline banner and stats at INFO to stderr, between the
+    progress bar's updates; with them in `path` (beside datatrove's own per-task logs) the terminal keeps
+    only the bar.
+
+    Yields:
+        A text stream on the terminal's stderr, for the progress bar.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sys.stderr.flush()
+    terminal = os.dup(2)
+    try:
+        with open(path, "a") as log:
+            os.dup2(log.fileno(), 2)
+        with os.fdopen(os.dup(terminal), "w") as stream:
+            yield stream
+    finally:
+        sys.stderr.flush()
+        os.dup2(terminal, 2)
+        os.close(terminal)
+
+
+def _run_local(cfg: RecordConfig, executor, progress: bool) -> None:
+    """Runs the local executor, its logs in the shards' log folder and one progress bar on the terminal."""
+    with stderr_to_log(shard_dir(cfg.dataset_root()) / "logs" / TERMINAL_LOG) as terminal:
+        stop = threading.Event()
+        watcher = threading.Thread(target=watch_progress, args=(cfg, stop, terminal), daemon=True)
+        if progress:
+            watcher.start()
+        try:
+            executor.run()
+        finally:
+            stop.set()
+            if watcher.is_alive():
+                watcher.join()
+
+
+def record_sharded(cfg: RecordConfig, local: bool = True, progress: bool = True) -> Path | None:
+    """Runs (or resumes) a sharded recording; merges when all shards are done (local runs).
+
+    The root, the settings of the shards already there and the lock are checked before any shard is
+    started, and the lock is held until the merge is written.
+
+    Returns:
+        The merged dataset's root, or None when the shards were launched on SLURM.
+
+    Raises:
+        RecordError: A bad root, another recorder of it, or shards of other settings (nothing started).
+    """
     root = cfg.dataset_root()
-    if (root / "meta" / F.PROVENANCE_FILE).is_file():
-        prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
-        if prov.get("next_slot", 0) >= cfg.slots().stop:
+    with claim_root(cfg) as prov:
+        if check_sharded(cfg, prov, shard_configs(cfg)):
             logger.info("%s is complete: nothing to do", root)
             return root
-    executor = make_executor(cfg, local=local)
-    stop = threading.Event()
-    watcher = threading.Thread(target=watch_progress, args=(cfg, stop), daemon=True)
-    if local and progress:
-        watcher.start()
-    try:
-        executor.run()
-    finally:
-        stop.set()
-        if watcher.is_alive():
-            watcher.join()
-    return merge_shards(cfg) if local else None
+        executor = make_executor(cfg, local=local)
+        if not local:
+            executor.run()
+            return None
+        _run_local(cfg, executor, progress)
+        return merge_shards(cfg)

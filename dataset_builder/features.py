@@ -35,6 +35,19 @@ def camera_codec(info: dict) -> str | None:
     return (info["features"][OBS_IMAGE].get("info") or {}).get("video.codec")
 
 
+def check_codec(info: dict) -> None:
+    """Checks that this recorder can add episodes to a dataset of meta/info.json `info` in its own codec.
+
+    Raises:
+        ValueError: The dataset's camera is in a codec this recorder does not write.
+    """
+    codec = camera_codec(info)
+    if codec not in (None, "h264", "av1"):
+        raise ValueError(
+            f"its camera video is {codec!r}; this recorder writes h264 (or av1 to older datasets)"
+        )
+
+
 def encoder_for(info: dict | None = None):
     """The `RGBEncoderConfig` that episodes of a dataset are encoded with.
 
@@ -46,12 +59,11 @@ def encoder_for(info: dict | None = None):
     """
     from lerobot.configs import RGBEncoderConfig
 
-    codec = None if info is None else camera_codec(info)
-    if codec is None or codec == "h264":
-        return RGBEncoderConfig(vcodec=CODEC, crf=CRF, preset=PRESET)
-    if codec == "av1":
+    if info is not None:
+        check_codec(info)
+    if info is not None and camera_codec(info) == "av1":
         return RGBEncoderConfig(vcodec=LEGACY_CODEC)
-    raise ValueError(f"its camera video is {codec!r}; this recorder writes h264 (or av1 to older datasets)")
+    return RGBEncoderConfig(vcodec=CODEC, crf=CRF, preset=PRESET)
 
 
 def features(camera_size: int = 128) -> dict[str, dict]:

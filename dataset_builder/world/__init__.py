@@ -2,7 +2,7 @@
 
 Importing this package sets `MUJOCO_GL=egl` (offscreen rendering on a headless CPU machine; osmesa does
 not work here) unless the user chose a backend, and silences robosuite's import-time warnings about
-private macros and optional robot packages.
+private macros and optional robot packages, and PyOpenGL's note that its optional accelerator is absent.
 """
 
 import logging
@@ -15,3 +15,4 @@ os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 (lerobot's video encoder): erro
 # parallel recorders (the pixels are identical either way)
 os.environ.setdefault("LP_NUM_THREADS", "0")
 logging.getLogger("robosuite_logs").addFilter(lambda r: r.levelno >= logging.ERROR)
+logging.getLogger("OpenGL.acceleratesupport").setLevel(logging.WARNING)

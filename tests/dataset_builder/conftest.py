@@ -2,7 +2,7 @@ import pytest
 
 
 @pytest.fixture(scope="session")
-def recorded(tmp_path_factory):
+def pick_exchange_recording(tmp_path_factory):
     """A tiny dataset made by the recorder itself: 3 episodes (pick, exchange, pick)."""
     from dataset_builder.record import RecordConfig, record
 

@@ -37,8 +37,8 @@ def _episodes(root):
     return out
 
 
-def test_sharding_does_not_change_the_data(recorded, tmp_path):
-    cfg, root, _ = recorded
+def test_sharding_does_not_change_the_data(pick_exchange_recording, tmp_path):
+    cfg, root, _ = pick_exchange_recording
     sharded = RecordConfig(
         tasks=cfg.tasks,
         episodes=cfg.episodes,

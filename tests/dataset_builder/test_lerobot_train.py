@@ -10,8 +10,8 @@ import pytest
 
 
 @pytest.mark.slow
-def test_lerobot_train_runs_act_on_a_recorded_dataset(recorded, tmp_path):
-    _, root, _ = recorded
+def test_lerobot_train_runs_act_on_a_recorded_dataset(pick_exchange_recording, tmp_path):
+    _, root, _ = pick_exchange_recording
     out = tmp_path / "act"
     cmd = [
         sys.executable,

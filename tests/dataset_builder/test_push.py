@@ -44,10 +44,10 @@ def no_backoff(monkeypatch):
     monkeypatch.setattr(_http, "time", _Time())
 
 
-def test_push_then_load_back_from_the_hub(recorded, fake_hub, tmp_path):
+def test_push_then_load_back_from_the_hub(pick_exchange_recording, fake_hub, tmp_path):
     from lerobot.datasets import LeRobotDataset
 
-    _, root, _ = recorded
+    _, root, _ = pick_exchange_recording
     before = _hashes(root)
     url = push_dataset(root, REPO, decode_video=False)
     assert url == f"{fake_hub.url}/datasets/{REPO}"
@@ -82,8 +82,10 @@ def test_push_then_load_back_from_the_hub(recorded, fake_hub, tmp_path):
     assert fake_hub.unhandled == []
 
 
-def test_failed_commit_reports_and_leaves_the_dataset_intact(recorded, fake_hub, no_backoff, capsys):
-    _, root, _ = recorded
+def test_failed_commit_reports_and_leaves_the_dataset_intact(
+    pick_exchange_recording, fake_hub, no_backoff, capsys
+):
+    _, root, _ = pick_exchange_recording
     before = _hashes(root)
     fake_hub.fail["commit"] = 500
     assert main([str(root), "--repo-id", REPO, "--no-video"]) == 1
@@ -95,8 +97,8 @@ def test_failed_commit_reports_and_leaves_the_dataset_intact(recorded, fake_hub,
     assert sum(r[1] == "commit" for r in fake_hub.requests) > 1  # retried before giving up
 
 
-def test_unreachable_hub_fails_clearly(recorded, fake_hub):
-    _, root, _ = recorded
+def test_unreachable_hub_fails_clearly(pick_exchange_recording, fake_hub):
+    _, root, _ = pick_exchange_recording
     before = _hashes(root)
     fake_hub.stop()
     with pytest.raises(PushError, match=r"robodesc/test-push .* creating the repository .*ConnectError") as e:
@@ -105,8 +107,10 @@ def test_unreachable_hub_fails_clearly(recorded, fake_hub):
     assert _hashes(root) == before
 
 
-def test_no_token_refuses_before_any_request(recorded, fake_hub, monkeypatch, tmp_path, capsys):
-    _, root, _ = recorded
+def test_no_token_refuses_before_any_request(
+    pick_exchange_recording, fake_hub, monkeypatch, tmp_path, capsys
+):
+    _, root, _ = pick_exchange_recording
     monkeypatch.delenv("HF_TOKEN")
     assert main([str(root), "--repo-id", REPO]) == 2
     assert "no Hugging Face token" in capsys.readouterr().err
@@ -114,9 +118,9 @@ def test_no_token_refuses_before_any_request(recorded, fake_hub, monkeypatch, tm
 
 
 @pytest.mark.parametrize("repo_id", ["local/robodesc", "no-namespace", "bad//id"])
-def test_bad_repo_id_is_refused(recorded, fake_hub, repo_id):
+def test_bad_repo_id_is_refused(pick_exchange_recording, fake_hub, repo_id):
     with pytest.raises(PushError, match="repo id") as e:
-        push_dataset(recorded[1], repo_id)
+        push_dataset(pick_exchange_recording[1], repo_id)
     assert e.value.refused and fake_hub.requests == []
 
 
@@ -129,11 +133,11 @@ def test_a_folder_that_is_not_a_dataset_is_refused(fake_hub, tmp_path):
 
 # ---------------------------------------------------------------------------------- record --push_to_hub
 @pytest.fixture
-def record_cli(recorded, monkeypatch):
+def record_cli(pick_exchange_recording, monkeypatch):
     """`record.main` with the recording replaced by the session dataset; returns (run, calls)."""
     from dataset_builder import record as rec
 
-    _, root, _ = recorded
+    _, root, _ = pick_exchange_recording
     calls = []
 
     def fake_record(cfg, progress=True):
@@ -161,8 +165,10 @@ def test_record_push_to_hub_uploads_after_recording(record_cli, fake_hub, capsys
     assert "v3.0" in fake_hub.refs(REPO, "dataset")["tags"]
 
 
-def test_record_push_failure_keeps_the_recording(recorded, record_cli, fake_hub, no_backoff, capsys):
-    _, root, _ = recorded
+def test_record_push_failure_keeps_the_recording(
+    pick_exchange_recording, record_cli, fake_hub, no_backoff, capsys
+):
+    _, root, _ = pick_exchange_recording
     before = _hashes(root)
     fake_hub.fail["preupload"] = 503
     run, _ = record_cli
@@ -177,14 +183,16 @@ def test_record_push_to_hub_without_token_stops_before_recording(record_cli, fak
     monkeypatch.delenv("HF_TOKEN")
     run, calls = record_cli
     assert run("--push_to_hub", REPO) == 2
-    assert calls == [] and "nothing was recorded" in capsys.readouterr().err
+    assert calls == [] and "nothing was pick_exchange_recording" in capsys.readouterr().err
 
 
-def test_an_incomplete_dataset_is_refused_not_repaired_from_the_hub(recorded, fake_hub, tmp_path):
+def test_an_incomplete_dataset_is_refused_not_repaired_from_the_hub(
+    pick_exchange_recording, fake_hub, tmp_path
+):
     import shutil
 
     root = tmp_path / "ds"
-    shutil.copytree(recorded[1], root)
+    shutil.copytree(pick_exchange_recording[1], root)
     push_dataset(root, REPO, decode_video=False)  # the Hub now holds the complete dataset
     (root / "data" / "chunk-000" / "file-000.parquet").unlink()
     before, n_requests = _hashes(root), len(fake_hub.requests)

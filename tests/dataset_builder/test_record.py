@@ -8,7 +8,8 @@ import pytest
 
 from dataset_builder import features as F
 from dataset_builder.language import parse
-from dataset_builder.record import RecordConfig, RecordError, main, record, root_lock
+from dataset_builder.record import RecordConfig, RecordError, main, record
+from dataset_builder.root_guard import root_lock
 
 pytestmark = pytest.mark.sim
 
@@ -19,8 +20,8 @@ def _load(root, repo_id="local/robodesc"):
     return LeRobotDataset(repo_id, root=root, video_backend="pyav")
 
 
-def test_dataset_loads_offline_with_the_schema(recorded):
-    cfg, root, summary = recorded
+def test_dataset_loads_offline_with_the_schema(pick_exchange_recording):
+    cfg, root, summary = pick_exchange_recording
     ds = _load(root)
     assert ds.meta.total_episodes == 3 and ds.fps == 10
     assert summary.recorded["pick"] == 2 and summary.recorded["exchange"] == 1
@@ -35,8 +36,8 @@ def test_dataset_loads_offline_with_the_schema(recorded):
     assert float(item[F.OBS_IMAGE].std()) > 0.01  # a real picture, not a blank frame
 
 
-def test_each_episode_carries_tags_captions_seed_and_task_aug_rows(recorded):
-    cfg, root, _ = recorded
+def test_each_episode_carries_tags_captions_seed_and_task_aug_rows(pick_exchange_recording):
+    cfg, root, _ = pick_exchange_recording
     ds = _load(root)
     seeds = []
     for e in range(ds.meta.total_episodes):
@@ -57,10 +58,10 @@ def test_each_episode_carries_tags_captions_seed_and_task_aug_rows(recorded):
     assert seeds == [cfg.slot_seed(k) for k in range(3)]  # no failures: consecutive seeds, in order
 
 
-def test_provenance_regenerates_an_episode(recorded):
+def test_provenance_regenerates_an_episode(pick_exchange_recording):
     from dataset_builder.episode import WorldPool, run_episode
 
-    cfg, root, _ = recorded
+    cfg, root, _ = pick_exchange_recording
     prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
     assert prov["versions"]["robosuite"] == "1.5.1" and prov["episodes_done"] == 3
     from dataset_builder.tasks import TASKS
@@ -88,10 +89,10 @@ def test_provenance_regenerates_an_episode(recorded):
     assert float(abs(again.states[-1] - states[-1].numpy()).max()) == 0.0
 
 
-def test_rerun_resumes_to_exactly_n_episodes(recorded, tmp_path):
+def test_rerun_resumes_to_exactly_n_episodes(pick_exchange_recording, tmp_path):
     import shutil
 
-    cfg, root, _ = recorded
+    cfg, root, _ = pick_exchange_recording
     copy = tmp_path / "ds"
     shutil.copytree(root, copy)
     more = RecordConfig(tasks="pick,exchange", episodes=4, root=str(copy), seed=5, fps=10)
@@ -150,26 +151,28 @@ def test_a_second_recorder_of_the_same_root_is_refused(tmp_path):
     assert not cfg.dataset_root().exists()  # nothing was started
 
 
-def test_existing_dataset_with_other_settings_is_refused(recorded):
-    _, root, _ = recorded
+def test_existing_dataset_with_other_settings_is_refused(pick_exchange_recording):
+    _, root, _ = pick_exchange_recording
     with pytest.raises(RecordError, match="other settings"):
         record(RecordConfig(tasks="pick", episodes=5, root=str(root), seed=5), progress=False)
-    cfg, _, _ = recorded  # the same settings but Pour's particles simulated throughout: other data
+    cfg, _, _ = (
+        pick_exchange_recording  # the same settings but Pour's particles simulated throughout: other data
+    )
     other = RecordConfig(**{**vars(cfg), "episodes": 5, "carry_particles": False})
-    with pytest.raises(RecordError, match=r"'carry_particles': \(True, False\)"):
+    with pytest.raises(RecordError, match=r"--carry_particles True \(this command: False\)"):
         record(other, progress=False)
 
 
-def test_a_dataset_of_other_physics_is_neither_resumed_nor_merged(recorded, tmp_path):
+def test_a_dataset_of_other_physics_is_neither_resumed_nor_merged(pick_exchange_recording, tmp_path):
     """Datasets recorded before the switch to Euler (no `integrator` in their provenance) were stepped by
     implicitfast: adding episodes of other physics to them is refused, and their card says which. So is
     adding to a dataset whose task was stepped at another timestep."""
     import shutil
 
     from cards.dataset_card import render_dataset_card
-    from dataset_builder.record import check_same_physics
+    from dataset_builder.provenance import check_same_physics
 
-    cfg, root, _ = recorded
+    cfg, root, _ = pick_exchange_recording
     prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
     assert prov["scene"]["integrator"] == "euler"
     check_same_physics(root, prov)  # the same physics: fine
@@ -192,7 +195,9 @@ def test_a_dataset_of_other_physics_is_neither_resumed_nor_merged(recorded, tmp_
     assert sorted(p.relative_to(copy) for p in copy.rglob("*")) == before
 
 
-def test_new_datasets_are_h264_and_an_av1_one_is_resumed_in_av1(recorded, tmp_path, monkeypatch):
+def test_new_datasets_are_h264_and_an_av1_one_is_resumed_in_av1(
+    pick_exchange_recording, tmp_path, monkeypatch
+):
     """The camera codec moved from lerobot's SVT-AV1 to libx264 (dataset_builder.features): a dataset
     recorded before keeps its codec when resumed, and one in a codec we never write is refused."""
     import shutil
@@ -206,7 +211,7 @@ def test_new_datasets_are_h264_and_an_av1_one_is_resumed_in_av1(recorded, tmp_pa
     def codec(root):
         return json.loads((root / "meta" / "info.json").read_text())["features"][F.OBS_IMAGE]["info"]
 
-    _, root, _ = recorded
+    _, root, _ = pick_exchange_recording
     assert codec(root)["video.codec"] == "h264" and codec(root)["video.crf"] == F.CRF
     assert "| video (h264) |" in render_dataset_card(root).text
     old = tmp_path / "av1"
@@ -273,10 +278,10 @@ def test_cli_exit_code_and_message_on_bad_input(tmp_path, capsys):
     assert not (tmp_path / "y").exists()
 
 
-def test_dataset_card_is_rendered_from_the_dataset(recorded):
+def test_dataset_card_is_rendered_from_the_dataset(pick_exchange_recording):
     from huggingface_hub import DatasetCard
 
-    cfg, root, _ = recorded
+    cfg, root, _ = pick_exchange_recording
     card = DatasetCard.load(root / "README.md")
     assert card.data.license == "apache-2.0" and "LeRobot" in card.data.tags
     text = card.text
@@ -286,16 +291,16 @@ def test_dataset_card_is_rendered_from_the_dataset(recorded):
     assert "**Physics:** MuJoCo semi-implicit Euler steps of 2.0 ms (exchange), 3.125 ms (pick)" in text
 
 
-def test_dataset_card_says_how_pours_particles_were_simulated(recorded, tmp_path):
+def test_dataset_card_says_how_pours_particles_were_simulated(pick_exchange_recording, tmp_path):
     import shutil
 
     from cards.dataset_card import render_dataset_card
-    from dataset_builder.record import RecordConfig, _pour_particles
+    from dataset_builder.provenance import pour_particles
 
-    assert _pour_particles(RecordConfig(tasks="pick,exchange")) is None
-    assert _pour_particles(RecordConfig(tasks="pour")) == {"n": 16, "carried_until_tilt": True}
-    assert _pour_particles(RecordConfig(tasks="pour", carry_particles=False))["carried_until_tilt"] is False
-    _, root, _ = recorded
+    assert pour_particles(RecordConfig(tasks="pick,exchange")) is None
+    assert pour_particles(RecordConfig(tasks="pour")) == {"n": 16, "carried_until_tilt": True}
+    assert pour_particles(RecordConfig(tasks="pour", carry_particles=False))["carried_until_tilt"] is False
+    _, root, _ = pick_exchange_recording
     assert "Pour's particles" not in render_dataset_card(root).text  # no Pour in it
     copy = tmp_path / "ds"
     shutil.copytree(root, copy)
@@ -314,7 +319,7 @@ def test_image_embedding_is_skipped_only_where_no_column_holds_images(tmp_path):
     import datasets
     from lerobot.datasets import dataset_writer
 
-    from dataset_builder.record import skip_noop_embedding
+    from dataset_builder.dataset_io import skip_noop_embedding
 
     original = dataset_writer.embed_images
     plain = datasets.Dataset.from_dict({"x": [1, 2]})
@@ -337,13 +342,13 @@ def test_image_embedding_is_skipped_only_where_no_column_holds_images(tmp_path):
 def test_skipping_the_noop_embedding_writes_the_same_rows(record_both_ways):
     import pyarrow.parquet as pq
 
-    from dataset_builder import record as R
+    from dataset_builder import dataset_io
 
     def rows(root):
         files = sorted((root / "data").rglob("*.parquet"))
         return pq.read_table(files[0]) if files else None
 
-    skipped, full = record_both_ways(R, "skip_noop_embedding", contextlib.nullcontext)
+    skipped, full = record_both_ways(dataset_io, "skip_noop_embedding", contextlib.nullcontext)
     a, b = rows(skipped), rows(full)
     assert a is not None and a.num_rows > 10 and a.equals(b)
 
@@ -359,7 +364,10 @@ def test_cli_help_lists_the_flags():
 
 
 def test_flags_take_the_dashed_spelling_too():
-    from dataset_builder.record import RecordCLIConfig, parse_config
+    import draccus
+
+    from dataset_builder.cli import error_line
+    from dataset_builder.record_config import RecordCLIConfig, parse_config
 
     cli = parse_config(
         RecordCLIConfig,
@@ -367,5 +375,6 @@ def test_flags_take_the_dashed_spelling_too():
     )
     assert (cli.camera_size, cli.repo_id, cli.push_to_hub, cli.max_attempts) == (64, "me/x", "me/x", 2)
     assert cli.tasks == "pick"  # values keep their dashes and underscores as given
-    with pytest.raises(RecordError, match="camera_size"):
+    with pytest.raises(draccus.utils.ParsingError) as err:
         parse_config(RecordCLIConfig, ["--camera-size=8"])
+    assert isinstance(err.value.__cause__, RecordError) and "--camera_size" in error_line(err.value)

@@ -82,9 +82,11 @@ def test_record_writes_the_condition_to_provenance_and_card(tmp_path):
 
 
 def test_a_provenance_without_condition_is_a_standard_one():
-    from dataset_builder.record import _comparable, _comparable_dict
+    from dataset_builder.provenance import comparable_settings
 
     cfg = RecordConfig(episodes=3)
     old = {k: v for k, v in vars(cfg).items() if k != "condition"}
-    assert _comparable_dict(old) == _comparable(cfg)
-    assert _comparable_dict(old) != _comparable(RecordConfig(episodes=3, condition="lighting"))
+    assert comparable_settings(old) == comparable_settings(vars(cfg))
+    assert comparable_settings(old) != comparable_settings(
+        vars(RecordConfig(episodes=3, condition="lighting"))
+    )

@@ -11,8 +11,8 @@ from dataset_builder.validate import DatasetError, main, validate
 pytestmark = pytest.mark.sim
 
 
-def _copy(recorded, tmp_path):
-    _, root, _ = recorded
+def _copy(pick_exchange_recording, tmp_path):
+    _, root, _ = pick_exchange_recording
     dst = tmp_path / "ds"
     shutil.copytree(root, dst)
     return dst
@@ -28,8 +28,8 @@ def _rewrite_column(root, column, fn):
         pq.write_table(t, path)
 
 
-def test_recorded_dataset_passes(recorded, capsys):
-    _, root, _ = recorded
+def test_recorded_dataset_passes(pick_exchange_recording, capsys):
+    _, root, _ = pick_exchange_recording
     rep = validate(root)
     assert rep.ok, rep.text()
     assert rep.episodes == 3
@@ -37,8 +37,8 @@ def test_recorded_dataset_passes(recorded, capsys):
     assert "3 episodes checked, OK" in capsys.readouterr().out
 
 
-def test_caption_disagreeing_with_tags_is_reported_with_its_episode(recorded, tmp_path):
-    root = _copy(recorded, tmp_path)
+def test_caption_disagreeing_with_tags_is_reported_with_its_episode(pick_exchange_recording, tmp_path):
+    root = _copy(pick_exchange_recording, tmp_path)
 
     def swap(e, v):
         caps = json.loads(v)
@@ -54,8 +54,8 @@ def test_caption_disagreeing_with_tags_is_reported_with_its_episode(recorded, tm
     assert main([str(root), "--no-video"]) == 1
 
 
-def test_duplicate_seed_is_reported(recorded, tmp_path):
-    root = _copy(recorded, tmp_path)
+def test_duplicate_seed_is_reported(pick_exchange_recording, tmp_path):
+    root = _copy(pick_exchange_recording, tmp_path)
     _rewrite_column(root, F.SEED, lambda e, v: 7 if e in (0, 2) else v)
     rep = validate(root, decode_video=False)
     assert [(e, m) for e, m in rep.problems if "seed 7" in m] and {e for e, _ in rep.problems} == {2}
@@ -80,15 +80,15 @@ def test_foreign_dataset_is_named_not_a_robodesc_dataset(tmp_path):
     assert not rep.ok and "not a robodesc dataset" in rep.problems[0][1]
 
 
-def test_not_a_dataset_and_corrupt_files_get_clear_errors(recorded, tmp_path, capsys):
+def test_not_a_dataset_and_corrupt_files_get_clear_errors(pick_exchange_recording, tmp_path, capsys):
     assert main([str(tmp_path / "nowhere")]) == 2
     assert "is not a folder" in capsys.readouterr().err
-    root = _copy(recorded, tmp_path)
+    root = _copy(pick_exchange_recording, tmp_path)
     (root / "meta" / "info.json").write_text("{ not json")
     with pytest.raises(DatasetError, match="info.json is not valid JSON"):
         validate(root)
     root2 = tmp_path / "ds2"
-    shutil.copytree(recorded[1], root2)
+    shutil.copytree(pick_exchange_recording[1], root2)
     for p in (root2 / "data").rglob("*.parquet"):
         p.write_bytes(p.read_bytes()[:100])  # truncated
     assert main([str(root2)]) == 2
