@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dataset_builder import features as F
+from dataset_builder.cli import cli_main
+from dataset_builder.dataset_files import missing_files_message
 from dataset_builder.language import parse
 from dataset_builder.language.schema import validate_tags
 from dataset_builder.world.sim import STATE_NAMES
@@ -66,6 +68,9 @@ def _open(root: Path, repo_id: str | None):
         raise DatasetError(f"{info} is not valid JSON ({e})") from None
     if meta.get("codebase_version") != "v3.0":
         raise DatasetError(f"{root}: LeRobotDataset format {meta.get('codebase_version')!r}, expected 'v3.0'")
+    missing = missing_files_message(root)  # else lerobot turns to the Hub for them
+    if missing is not None:
+        raise DatasetError(missing)
     from lerobot.datasets import LeRobotDataset
 
     try:
@@ -143,8 +148,9 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
     return rep
 
 
+@cli_main(DatasetError)
 def main(argv: list[str] | None = None) -> int:
-    """CLI: `python -m dataset_builder.validate ROOT [--repo-id ID] [--no-video]`."""
+    """CLI: `python -m dataset_builder.validate ROOT [--repo-id ID] [--no-video]` (exit 1: problems found)."""
     import argparse
 
     p = argparse.ArgumentParser(
@@ -155,11 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-video", action="store_true", help="skip decoding first/last frames")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-    try:
-        rep = validate(args.root, args.repo_id, decode_video=not args.no_video)
-    except DatasetError as e:
-        print(f"error: {e}", file=sys.stderr)  # noqa: T201
-        return 2
+    rep = validate(args.root, args.repo_id, decode_video=not args.no_video)
     print(rep.text())  # noqa: T201
     return 0 if rep.ok else 1
 

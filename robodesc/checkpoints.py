@@ -19,7 +19,8 @@ import draccus
 import torch
 from safetensors.torch import load_file, save_file
 
-from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE
+from robodesc.checksums import verify_checksums
+from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, WEIGHTS_FILE
 from robodesc.data import Vocabulary
 from robodesc.models import RobodescModel
 
@@ -101,7 +102,8 @@ def load_training_state(folder: Path, model: RobodescModel, optimizer, accelerat
         raise FileNotFoundError(
             f"{folder} has no training state for process {accelerator.process_index} ({rng_file})."
         )
-    load_model(model, folder / "model.safetensors", strict=True)
+    verify_checksums(folder)
+    load_model(model, folder / WEIGHTS_FILE, strict=True)
     groups = json.loads((state_dir / "optimizer_param_groups.json").read_text())
     state: dict[int, dict] = {}
     for key, value in load_file(state_dir / "optimizer.safetensors").items():

@@ -32,3 +32,4 @@ CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 TOKENIZER_FILE = "tokenizer.json"
 TRAIN_CONFIG_FILE = "train_config.json"
+CHECKSUMS_FILE = "checksums.json"  # sha256 of the weights and the vocabulary (robodesc.checksums)

@@ -23,7 +23,7 @@ from pathlib import Path
 import draccus
 import torch
 
-from robodesc.constants import CONFIG_FILE, WEIGHTS_FILE
+from robodesc.constants import CHECKSUMS_FILE, CONFIG_FILE, WEIGHTS_FILE
 from robodesc.data import DatasetConfig
 from robodesc.data.episodes import EpisodeIndex, JointSampling, resample_joints
 from robodesc.evaluate import CheckpointError, load_checkpoint, resolve_checkpoint
@@ -98,7 +98,8 @@ def refit(cfg: RefitConfig) -> dict[str, dict[str, float]]:
     staging = folder / ".refit"
     shutil.rmtree(staging, ignore_errors=True)
     model.save_pretrained(staging)
-    for name in (WEIGHTS_FILE, CONFIG_FILE):  # each replaced atomically; the trained weights are unchanged
+    # each replaced atomically (the sha256 of the new weights with them); the trained weights are unchanged
+    for name in (WEIGHTS_FILE, CONFIG_FILE, CHECKSUMS_FILE):
         os.replace(staging / name, folder / name)
     shutil.rmtree(staging, ignore_errors=True)
     logger.info(

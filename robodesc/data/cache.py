@@ -5,10 +5,11 @@ Both are computed once for every episode of a dataset and written as one safeten
     <root>/cache/robodesc/efficientnet_lite0_160px-<fingerprint>.safetensors   regions (N, 2*25, 1280) f16
     <root>/cache/robodesc/frames_128px-<fingerprint>.safetensors               frames (N, 2, 3, S, S) uint8
 
-``<fingerprint>`` hashes ``meta/info.json`` and every ``meta/episodes`` parquet file, so re-recording,
-extending or editing a dataset gives a new name and the stale file is never read. Regions are stored as
-float16 (EfficientNet-Lite0 features are ReLU6 outputs in [0, 6], where float16 keeps ~3 decimals) to halve
-the size: 10k episodes take 1.3 GB instead of 2.6 GB.
+``<fingerprint>`` hashes ``meta/info.json`` and every ``meta/episodes`` parquet file, and the size and
+modification time of every data and video file, so re-recording, extending, editing or damaging a dataset
+gives a new name and the stale file is never read. Regions are stored as float16 (EfficientNet-Lite0
+features are ReLU6 outputs in [0, 6], where float16 keeps ~3 decimals) to halve the size: 10k episodes take
+1.3 GB instead of 2.6 GB.
 """
 
 from __future__ import annotations
@@ -35,7 +36,12 @@ CACHE_VERSION = "1"  # bump when the content of a cache file changes for the sam
 
 
 def dataset_fingerprint(meta_dir: str | Path) -> str:
-    """Hash of ``meta/info.json`` and the ``meta/episodes`` files of a dataset (16 hex digits).
+    """Fingerprint of a dataset's content (16 hex digits), the key of its cache files.
+
+    Hashes the bytes of ``meta/info.json`` and of every ``meta/episodes`` parquet file, and the path,
+    size and modification time of every file under ``data/`` and ``videos/``: a re-recorded, extended,
+    edited or damaged (truncated) dataset gets another name, and a stale cache is never read. Hashing
+    the videos' bytes would read gigabytes at every load.
 
     Args:
         meta_dir: The dataset's ``meta`` folder.
@@ -47,11 +53,15 @@ def dataset_fingerprint(meta_dir: str | Path) -> str:
         FileNotFoundError: If ``meta/info.json`` is missing.
     """
     meta_dir = Path(meta_dir)
+    root = meta_dir.parent
     h = hashlib.sha256(CACHE_VERSION.encode())
-    files = [meta_dir / "info.json", *sorted((meta_dir / "episodes").rglob("*.parquet"))]
-    for path in files:
+    for path in [meta_dir / "info.json", *sorted((meta_dir / "episodes").rglob("*.parquet"))]:
         h.update(str(path.relative_to(meta_dir)).encode())
         h.update(path.read_bytes())
+    for folder in ("data", "videos"):
+        for path in sorted(p for p in (root / folder).rglob("*") if p.is_file()):
+            st = path.stat()
+            h.update(f"{path.relative_to(root)}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
     return h.hexdigest()[:16]
 
 

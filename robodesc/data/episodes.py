@@ -2,8 +2,8 @@
 
 ``EpisodeIndex`` reads everything that is small once (``meta/episodes``, the per-episode string features and
 the whole ``observation.state`` column, straight from the parquet without touching the videos) and decodes
-the two frames of an episode only on request, as two separate video lookups (one call spanning both would
-decode every frame in between; see the lerobot notes, section 3).
+the two frames of an episode only on request, as two separate video lookups (one pyav call spanning both
+timestamps decodes every frame in between).
 
 Example:
     >>> index = EpisodeIndex.load(DatasetConfig(root="data/robodesc"))  # doctest: +SKIP
@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
+from dataset_builder.dataset_files import missing_files_message
 from dataset_builder.features import CAPTIONS, OBS_IMAGE, OBS_STATE, TAGS
 
 logger = logging.getLogger(__name__)
@@ -212,6 +213,9 @@ class EpisodeIndex:
                     f"Dataset root {root}: meta/info.json has no readable features ({e})."
                 ) from e
             _check_features(features, config.name)  # before lerobot, whose errors would not name the feature
+            missing = missing_files_message(root)  # else lerobot reports the Hub, not the file
+            if missing is not None:
+                raise DatasetFormatError(f"Dataset {missing}")
             repo_id = repo_id or f"local/{root.name}"
         try:
             ds = LeRobotDataset(
@@ -260,7 +264,7 @@ class EpisodeIndex:
             (2, 3, H, W) uint8.
 
         Raises:
-            DatasetFormatError: If the dataset has no front camera.
+            DatasetFormatError: If the dataset has no front camera, or its video does not decode there.
         """
         if not self.has_video:
             raise DatasetFormatError(f"Dataset {self.config.name} has no {OBS_IMAGE!r} feature.")
@@ -271,16 +275,18 @@ class EpisodeIndex:
         from lerobot.datasets.video_utils import decode_video_frames
 
         path, offset = self._video[i]
-        out = [
-            decode_video_frames(
-                path,
-                [offset + float(self._timestamps[r])],
-                1e-4,
-                self.config.video_backend,
-                return_uint8=True,
-            )[0]
-            for r in rows
-        ]
+        out = []
+        for r in rows:
+            t = offset + float(self._timestamps[r])
+            try:
+                out.append(
+                    decode_video_frames(path, [t], 1e-4, self.config.video_backend, return_uint8=True)[0]
+                )
+            except Exception as e:  # a truncated or damaged file: name it, whatever the decoder raised
+                raise DatasetFormatError(
+                    f"Dataset {self.config.name}: {path} does not decode at {t:.3f} s "
+                    f"({type(e).__name__}: {e})."
+                ) from e
         return torch.stack(out)  # (2, 3, H, W)
 
 

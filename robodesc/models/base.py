@@ -28,7 +28,8 @@ from huggingface_hub import PyTorchModelHubMixin, hf_hub_download
 from safetensors.torch import load_model
 from torch import Tensor, nn
 
-from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, WEIGHTS_FILE
+from robodesc.checksums import verify_checksums, write_checksums
+from robodesc.constants import CHECKSUMS_FILE, CONFIG_FILE, TOKENIZER_FILE, WEIGHTS_FILE
 from robodesc.data.vocab import PAD_ID, Vocabulary
 
 logger = logging.getLogger(__name__)
@@ -212,6 +213,7 @@ class RobodescModel(
         (Path(save_directory) / WEIGHTS_FILE).chmod(0o644)
         if self.vocab is not None:
             self.vocab.save(Path(save_directory) / TOKENIZER_FILE)
+        write_checksums(save_directory)  # sha256 of weights and vocabulary, checked by from_pretrained
 
     @classmethod
     def from_pretrained(cls, pretrained_model_name_or_path: str | Path, **kwargs: Any) -> RobodescModel:
@@ -314,13 +316,14 @@ class RobodescModel(
             # A field added after a checkpoint was written loads as the model it was trained as.
             config = {**cls.fields_absent_from_older_checkpoints, **config}
             model_kwargs["config"] = cls.config_class(**{k: v for k, v in config.items() if k in fields})
+        weights_file = resolve(WEIGHTS_FILE, required=True)
         tokenizer_file = resolve(TOKENIZER_FILE, required=False)
+        resolve(CHECKSUMS_FILE, required=False)  # fetched beside the weights
+        verify_checksums(Path(weights_file).parent)
         if tokenizer_file is not None and "vocab" not in model_kwargs:
             model_kwargs["vocab"] = Vocabulary.load(tokenizer_file)
         model = cls(**model_kwargs)
-        missing, unexpected = load_model(
-            model, resolve(WEIGHTS_FILE, required=True), strict=strict, device=map_location
-        )
+        missing, unexpected = load_model(model, weights_file, strict=strict, device=map_location)
         if missing or unexpected:
             logger.warning(
                 "Loaded %s with missing keys %s and unexpected keys %s", model_id, missing, unexpected

@@ -94,3 +94,15 @@ def test_not_a_dataset_and_corrupt_files_get_clear_errors(pick_exchange_recordin
     assert main([str(root2)]) == 2
     err = capsys.readouterr().err
     assert "could not be loaded" in err and "Traceback" not in err
+
+
+def test_a_deleted_data_parquet_is_named_not_reported_as_a_hub_problem(
+    pick_exchange_recording, tmp_path, capsys
+):
+    root = _copy(pick_exchange_recording, tmp_path)
+    (root / "data" / "chunk-000" / "file-000.parquet").unlink()
+    with pytest.raises(DatasetError, match=r"is incomplete: 1 of the \d+ .*data/chunk-000/file-000\.parquet"):
+        validate(root)
+    assert main([str(root)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "file-000.parquet" in err[0] and "Offline" not in err[0] and "Hub" not in err[0]
