@@ -1,7 +1,7 @@
 """Writes each episode's paraphrases into lerobot's native `language_persistent` column.
 
-LeRobot 0.6.1 has no API to write language rows at record time (../shared/notes/lerobot-0.6.1.md §2);
-its annotation pipeline writes them after `finalize()`. We drive that pipeline's staging and writer
+LeRobot 0.6.1 has no API to write language rows at record time: its `language_persistent` column is filled
+by its annotation pipeline, after `finalize()`. We drive that pipeline's staging and writer
 without a VLM: one `style="task_aug"` row per paraphrase, which lerobot's recipe renderer rotates
 through as `${task}`. The paraphrases come from the dataset's own `annotation.captions` feature, so this
 step is idempotent and can be rerun on a resumed or merged dataset.

@@ -1,8 +1,8 @@
 """Motion primitives shared by the scripted experts (no learning, no torch).
 
 An expert is a generator: it yields one 14-d action (joint-position targets + gripper openings, left arm
-first) per 20 Hz control step, and may read the simulator between yields to re-plan on measured poses
-(../shared/notes/bimanual-experts.md: "all targets use the measured object pose"). Segments move in joint
+first) per 20 Hz control step, and may read the simulator between yields to re-plan on measured poses:
+every target is taken from the object's measured pose, never from where it was placed. Segments move in joint
 space with a smoothstep over 80% of their steps and hold for the rest.
 """
 

@@ -2,8 +2,8 @@
 
 The receiver takes the object from *below* (gripper pointing up, fingers on the lower part) while the
 giver still holds its upper part, so the two grippers never share a height band whatever the object's
-shape; a mug's handle stays between the fingers' sides because both grippers close across it. The
-side grasps of ../shared/notes/bimanual-experts.md need objects of 20 cm; ours are 11-17 cm.
+shape; a mug's handle stays between the fingers' sides because both grippers close across it. A side
+grasp by the receiver needs an object of about 20 cm to leave room for both grippers; ours are 11-17 cm.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ import numpy as np
 
 from dataset_builder.language.schema import Agent
 from dataset_builder.world.ik import grip_rotation
-from dataset_builder.world.objects import pour_cavity
+from dataset_builder.world.pour_objects import pour_cavity
 from policies_free_scripts.common import CLOSED, Actions, Motion, PlanningError
 
 UP = np.array([0.0, 0.0, 1.0])

@@ -1,12 +1,11 @@
 """Twist: the holder grasps the jar from the side, the twister grasps the lid top-down and turns it.
 
-Follows ../shared/notes/bimanual-experts.md ("Twist", 10/10 there): the holder approaches along +x (away
-from the robots) at mid-jar height with its fingers closing along world y, on the collision-free
-"wrist up" IK branch (multi-seed IK); the twister is planned on the *measured* lid position after the
-holder has closed (its fingers push the jar by a few mm), grasps the lid top-down and turns only
-wrist_3, whose axis is then the tool axis and passes through the hinge axis. The two grippers never
-share a height band: the holder's palm tops out ~4 cm above mid-jar, the twister's fingertips stay on the
-lid, 6 cm above it.
+The holder approaches along +x (away from the robots) at mid-jar height with its fingers closing along
+world y, on the collision-free "wrist up" IK branch (multi-seed IK); the twister is planned on the
+*measured* lid position after the holder has closed (its fingers push the jar by a few mm), grasps the lid
+top-down and turns only wrist_3, whose axis is then the tool axis and passes through the hinge axis. The
+two grippers never share a height band: the holder's palm tops out ~4 cm above mid-jar, the twister's
+fingertips stay on the lid, 6 cm above it.
 """
 
 from __future__ import annotations

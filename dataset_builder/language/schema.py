@@ -5,7 +5,7 @@ bowls, colors, table locations, quantities). The simulator (`dataset_builder.wor
 template engine and the captioner metrics all import these names, so a sentence can only ever talk about
 something the world can actually build.
 
-Conventions (see ../shared/design/ARCHITECTURE.md, "World conventions"):
+Conventions of the world:
 - The **left robot** is the one on the robots' own left (+y in the world frame).
 - Table locations are named from the robots' point of view: "front" is the part of the table away from
   the robots (+x), "back" the part near them (-x); "left" is +y, "right" is -y. Corners combine them as

@@ -13,12 +13,13 @@ import numpy as np
 
 from dataset_builder.language.schema import Agent, Bowl, Color, GraspObject, Location, Quantity, Task
 from dataset_builder.tasks.base import Choices, EpisodeSpec, TaskBase, locate, location_xy, pick_agent
-from dataset_builder.world.objects import CupShape, pour_cavity
+from dataset_builder.world.objects import CupShape
+from dataset_builder.world.pour_objects import pour_cavity
 from dataset_builder.world.scene import object_name, pour_container_name
 from policies_free_scripts import pour as pour_expert
 
 N_PARTICLES = 16  # Newton's cost grows ~n^3 with touching particles: 24 cost 90 ms/step, 16 35, 12 16
-PARTICLE_RADIUS = 0.006  # objects.make_particle's default
+PARTICLE_RADIUS = 0.006  # pour_objects.make_particle's default
 BOWL_WALL, BOWL_FLOOR = 0.006, 0.008  # objects.make_bowl
 # Quantity from the measured fractions of the particles in the bowl (f_bowl) and still in the container:
 #   "fully":     f_bowl >= FULL_MIN (13 of 16)

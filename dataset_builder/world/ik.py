@@ -1,9 +1,9 @@
 """Limit-aware damped-least-squares IK for one UR5e, on a scratch MjData (the live state is untouched).
 
-Follows ../shared/notes/bimanual-experts.md ("IK settings"): DLS restricted to the 6 arm dofs, joint-limit
-clamping, a null-space pull towards a posture (the previous waypoint's solution, which keeps successive
-waypoints on one IK branch), and multi-seed restarts with a collision check for poses where plain DLS
-lands on a branch that puts the wrist into the table. About 2 ms per solve.
+DLS restricted to the 6 arm dofs, joint-limit clamping, a null-space pull towards a posture (the previous
+waypoint's solution, which keeps successive waypoints on one IK branch), and multi-seed restarts with a
+collision check for poses where plain DLS lands on a branch that puts the wrist into the table. About 2 ms
+per solve.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """One-time decimation of the robots' visual meshes, cached on disk.
 
-The UR5e visual OBJs hold ~341k triangles for two arms; at 128 px the renderer's cost is dominated by
-that geometry (../shared/notes/robosuite-1.5.1.md, "Rendering": ~180 ms -> ~50 ms per frame). Only
+The UR5e visual OBJs hold ~341k triangles for two arms; at 128 px the CPU renderer's cost is dominated by
+that geometry, not by the resolution (decimated, a frame took ~50 ms instead of ~180 ms on llvmpipe). Only
 meshes that no colliding geom uses are decimated (the arms' visual OBJs, the pedestals): collision
 meshes, hence physics, are untouched. Decimation is deterministic and the cached copies are keyed by
 the source file's content, so every process renders the same pixels.

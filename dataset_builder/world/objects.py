@@ -7,8 +7,8 @@ not baked in: the world recolors an object's visual geoms at run time (`World.se
 compiled model serves every episode.
 
 Sizes respect the Robotiq85 gripper (opening 85 mm): every graspable body is at most 76 mm wide where it
-is grasped. Friction on graspable objects follows ../shared/notes/bimanual-experts.md: condim 4 with
-torsional friction, without which a two-pad grasp pivots freely.
+is grasped. Graspable objects have torsional friction (condim 4): without it a two-pad grasp is a free
+pivot about the line between the pads, and a handed-over object swung 54-73 degrees in the receiver's hand.
 """
 
 from __future__ import annotations
@@ -17,13 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from robosuite.models.objects import CompositeBodyObject, CompositeObject, CylinderObject
-from robosuite.utils.mjcf_utils import add_to_dict
 
 from dataset_builder.language.schema import Bowl, GraspObject
-
-NEUTRAL = (0.8, 0.8, 0.8, 1.0)
-GRASP_FRICTION = (1.5, 0.05, 1e-4)
-GRASP_CONDIM = 4
+from dataset_builder.world.geoms import GRASP_CONDIM, GRASP_FRICTION, NEUTRAL, box, cylinder, ring
 
 
 @dataclass(frozen=True)
@@ -64,70 +60,12 @@ BOWL_SHAPES: dict[Bowl, tuple[float, float]] = {
 }
 
 
-def _ring(
-    d: dict,
-    name: str,
-    r_out: float,
-    r_in: float,
-    z: float,
-    half_h: float,
-    n: int,
-    rgba,
-    friction=GRASP_FRICTION,
-) -> None:
-    """Appends `n` boxes approximating a cylindrical shell (radii r_in..r_out) centred at height z."""
-    half_w = r_out * np.sin(np.pi / n)  # tangential half width, so neighbouring boxes touch at r_out
-    half_t = (r_out - r_in) / 2.0
-    rc = r_in + half_t
-    for i in range(n):
-        a = 2.0 * np.pi * i / n
-        add_to_dict(
-            d,
-            geom_types="box",
-            geom_locations=(rc * np.cos(a), rc * np.sin(a), z),
-            geom_quats=(np.cos(a / 2), 0, 0, np.sin(a / 2)),
-            geom_sizes=(half_t, half_w, half_h),
-            geom_names=f"{name}{i}",
-            geom_rgbas=rgba,
-            geom_frictions=friction,
-            geom_condims=GRASP_CONDIM,
-        )
-
-
-def _box(d: dict, name: str, pos, size, rgba, quat=(1, 0, 0, 0), friction=GRASP_FRICTION) -> None:
-    add_to_dict(
-        d,
-        geom_types="box",
-        geom_locations=tuple(pos),
-        geom_quats=quat,
-        geom_sizes=tuple(size),
-        geom_names=name,
-        geom_rgbas=rgba,
-        geom_frictions=friction,
-        geom_condims=GRASP_CONDIM,
-    )
-
-
-def _cylinder(d: dict, name: str, pos, radius: float, half_h: float, rgba) -> None:
-    add_to_dict(
-        d,
-        geom_types="cylinder",
-        geom_locations=tuple(pos),
-        geom_quats=(1, 0, 0, 0),
-        geom_sizes=(radius, half_h),
-        geom_names=name,
-        geom_rgbas=rgba,
-        geom_frictions=GRASP_FRICTION,
-        geom_condims=GRASP_CONDIM,
-    )
-
-
 def make_container(name: str, shape: CupShape, density: float = 400.0) -> CompositeObject:
     """Builds a graspable container (mug, can, jar, glass, bottle) centred on its bounding box.
 
     The body is a solid cylinder (plus the bottle's neck and the mug's handle). Hollow ring walls were
     measured to fail in Exchange: the Robotiq's closing curl pulls a thin rim up between its finger
-    links, where it jams the release (10/20 handovers vs 18/20 solid; see the issue note).
+    links, where it jams the release (10/20 handovers against 18/20 with a solid body).
 
     Args:
         name: Unique object name in the model.
@@ -141,15 +79,15 @@ def make_container(name: str, shape: CupShape, density: float = 400.0) -> Compos
     h = shape.height
     rgba = NEUTRAL
     body_h = h - shape.neck_height
-    _cylinder(d, "body", (0, 0, -h / 2 + body_h / 2), shape.radius, body_h / 2, rgba)
+    cylinder(d, "body", (0, 0, -h / 2 + body_h / 2), shape.radius, body_h / 2, rgba)
     if shape.neck_radius is not None:
         z_neck = -h / 2 + body_h + shape.neck_height / 2
-        _cylinder(d, "neck", (0, 0, z_neck), shape.neck_radius, shape.neck_height / 2, rgba)
+        cylinder(d, "neck", (0, 0, z_neck), shape.neck_radius, shape.neck_height / 2, rgba)
     if shape.handle:
         r = shape.radius
-        _box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)
-        _box(d, "h1", (r + 0.011, 0, 0.027), (0.012, 0.006, 0.005), rgba)
-        _box(d, "h2", (r + 0.011, 0, -0.027), (0.012, 0.006, 0.005), rgba)
+        box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)
+        box(d, "h1", (r + 0.011, 0, 0.027), (0.012, 0.006, 0.005), rgba)
+        box(d, "h2", (r + 0.011, 0, -0.027), (0.012, 0.006, 0.005), rgba)
     half_x = shape.radius + (0.03 if shape.handle else 0.0)
     return CompositeObject(
         name=name,
@@ -157,102 +95,6 @@ def make_container(name: str, shape: CupShape, density: float = 400.0) -> Compos
         locations_relative_to_center=True,
         density=density,
         **d,
-    )
-
-
-# Pour containers: the same outer shapes with a cavity at the top (see `make_pour_container`).
-POUR_CAVITY_DEPTH = 0.034  # below the body's top: two layers of Pour's 16 particles with ~1 cm to spare
-POUR_CAVITY_DEPTH_NARROW = 0.046  # the glass (radius < 33 mm) stacks them in three layers
-POUR_CAVITY_DEPTH_BOTTLE = 0.05  # the bottle's chamber: two layers under a 13 mm conical shoulder
-POUR_WALL = 0.006  # cavity wall thickness (the bottle's neck: `POUR_NECK_WALL`)
-# The pour bottle's neck is 3 mm wider than the solid bottle's (22 vs 19 mm) with a 3 mm wall: a 38 mm
-# bore is 3.2 particle diameters; the 28 mm bore of a 19 mm neck arched shut behind 4-7 particles.
-POUR_NECK_RADIUS = 0.022
-POUR_NECK_WALL = 0.003
-POUR_CONE_ANGLE = np.deg2rad(25.0)  # the bottle's shoulder, off the axis (see `_cone`)
-CAVITY_FRICTION = (0.5, 0.005, 1e-4)  # inside surfaces: particles slide out instead of sticking
-
-
-def pour_cavity(shape: CupShape) -> tuple[float, float, float]:
-    """(inner radius of the opening, cavity floor above the bottom, inner radius above the floor)."""
-    r_open = shape.radius - POUR_WALL if shape.neck_radius is None else POUR_NECK_RADIUS - POUR_NECK_WALL
-    depth = POUR_CAVITY_DEPTH if shape.radius >= 0.033 else POUR_CAVITY_DEPTH_NARROW
-    if shape.neck_radius is not None:
-        depth = POUR_CAVITY_DEPTH_BOTTLE
-    return r_open, shape.height - shape.neck_height - depth, shape.radius - POUR_WALL
-
-
-def _cone(d: dict, name: str, r_low: float, r_top: float, z_top: float, n: int, rgba, t: float = 0.003):
-    """A conical shoulder (`n` tilted plates, `POUR_CONE_ANGLE` off the axis) up to r_top at z_top.
-
-    On the low side of a container tipped by theta, a shoulder at angle b off the axis slopes down by
-    theta - 90 - b degrees: a flat one (b = 90) traps the particles in its corner at any tilt short of
-    upside down; at b = 25 they slide to the neck (friction angle ~31 deg) beyond ~150 deg of tilt.
-    """
-    b = POUR_CONE_ANGLE
-    dr = r_low - r_top
-    dz = dr / np.tan(b)
-    length = np.hypot(dr, dz)
-    half_w = 1.15 * r_low * np.sin(np.pi / n)
-    tilt = np.pi / 2 - b  # plate x axis along the generatrix (outward and down), tilted from horizontal
-    rm = (r_low + r_top) / 2 + t / 2 * np.cos(b)
-    zm = z_top - dz / 2 + t / 2 * np.sin(b)
-    for i in range(n):
-        a = 2.0 * np.pi * i / n
-        cz, sz, cy, sy = np.cos(a / 2), np.sin(a / 2), np.cos(tilt / 2), np.sin(tilt / 2)
-        _box(
-            d,
-            f"{name}{i}",
-            (rm * np.cos(a), rm * np.sin(a), zm),
-            (length / 2, half_w, t / 2),
-            rgba,
-            quat=(cz * cy, -sz * sy, cz * sy, sz * cy),
-            friction=CAVITY_FRICTION,
-        )
-
-
-def make_pour_container(name: str, shape: CupShape, density: float = 400.0) -> CompositeObject:
-    """A graspable container with a cavity that holds Pour's particles (same outer shape as `make_container`).
-
-    A solid lower body (up to `POUR_CAVITY_DEPTH` below the body's top, more for the narrow glass) that a
-    side grasp holds: the grasp never touches the walls, so the thin-rim jam noted at `make_container`
-    does not arise. Above it, thick walls (a ring of boxes) around an open, shallow cavity with
-    low-friction inside surfaces. The bottle's cavity is a chamber in its body under a shoulder plate,
-    opening through a bored neck.
-
-    Args:
-        name: Unique object name in the model.
-        shape: Its outer dimensions (one of `GRASP_SHAPES`).
-        density: Material density (kg/m^3).
-
-    Returns:
-        A robosuite `CompositeObject` with one free joint.
-    """
-    d: dict = {}
-    h, r = shape.height, shape.radius
-    rgba = NEUTRAL
-    z0 = -h / 2  # bottom
-    _, solid, _ = pour_cavity(shape)
-    _cylinder(d, "body", (0, 0, z0 + solid / 2), r, solid / 2, rgba)
-    body_h = h - shape.neck_height
-    wall_h = body_h - solid
-    n = 20
-    _ring(d, "w", r, r - POUR_WALL, z0 + solid + wall_h / 2, wall_h / 2, n, rgba, friction=CAVITY_FRICTION)
-    if shape.neck_radius is not None:
-        r_bore = POUR_NECK_RADIUS - POUR_NECK_WALL
-        _cone(d, "sh", r - POUR_WALL, r_bore, z0 + body_h, n, rgba)
-        plate = 0.002  # flat shoulder on top of the cone (the look of `make_container`'s bottle)
-        _ring(d, "sp", r - POUR_WALL, POUR_NECK_RADIUS, z0 + body_h - plate, plate, n, rgba)
-        z_neck = z0 + body_h + shape.neck_height / 2
-        half_neck = shape.neck_height / 2
-        _ring(d, "n", POUR_NECK_RADIUS, r_bore, z_neck, half_neck, n, rgba, friction=CAVITY_FRICTION)
-    if shape.handle:
-        _box(d, "h0", (r + 0.022, 0, 0), (0.005, 0.006, 0.03), rgba)
-        _box(d, "h1", (r + 0.011, 0, 0.027), (0.012, 0.006, 0.005), rgba)
-        _box(d, "h2", (r + 0.011, 0, -0.027), (0.012, 0.006, 0.005), rgba)
-    half_x = r + (0.03 if shape.handle else 0.0)
-    return CompositeObject(
-        name=name, total_size=(half_x, r, h / 2), locations_relative_to_center=True, density=density, **d
     )
 
 
@@ -273,12 +115,12 @@ def make_bowl(
         # table cost contacts and did nothing).
         inner = r - wall
         sq = inner / np.sqrt(2)
-        _box(d, "floor", (0, 0, -h / 2 + floor / 2), (sq, sq, floor / 2), rgba)
+        box(d, "floor", (0, 0, -h / 2 + floor / 2), (sq, sq, floor / 2), rgba)
         plate = (floor - 0.002) / 2
-        _cylinder(d, "plate", (0, 0, -h / 2 + 0.002 + plate), inner + wall / 2, plate, rgba)
-        _ring(d, "w", r, inner, 0.0005, h / 2 - 0.0005, 24, rgba)
+        cylinder(d, "plate", (0, 0, -h / 2 + 0.002 + plate), inner + wall / 2, plate, rgba)
+        ring(d, "w", r, inner, 0.0005, h / 2 - 0.0005, 24, rgba)
     else:
-        _box(d, "floor", (0, 0, -h / 2 + floor / 2), (r - wall * 0.5, r - wall * 0.5, floor / 2), rgba)
+        box(d, "floor", (0, 0, -h / 2 + floor / 2), (r - wall * 0.5, r - wall * 0.5, floor / 2), rgba)
         for i, (x, y, sx, sy) in enumerate(
             [
                 (r - wall / 2, 0, wall / 2, r),
@@ -287,7 +129,7 @@ def make_bowl(
                 (0, -r + wall / 2, r, wall / 2),
             ]
         ):
-            _box(d, f"w{i}", (x, y, 0), (sx, sy, h / 2), rgba)
+            box(d, f"w{i}", (x, y, 0), (sx, sy, h / 2), rgba)
     return CompositeObject(
         name=name, total_size=(r, r, h / 2), locations_relative_to_center=True, density=density, **d
     )
@@ -373,9 +215,9 @@ def make_saucepan(name: str, shape: PanShape = PanShape()) -> CompositeObject:  
     d: dict = {}
     r, h = shape.radius, shape.height
     rgba = NEUTRAL
-    _box(d, "floor", (0, 0, -h / 2 + 0.005), (r * 0.9, r * 0.9, 0.005), rgba)
-    _ring(d, "w", r, r - 0.006, 0.0, h / 2, 24, rgba)
-    _box(d, "handle", (0, -(r + 0.06), h / 2 - 0.01), (0.012, 0.06, 0.006), rgba)
+    box(d, "floor", (0, 0, -h / 2 + 0.005), (r * 0.9, r * 0.9, 0.005), rgba)
+    ring(d, "w", r, r - 0.006, 0.0, h / 2, 24, rgba)
+    box(d, "handle", (0, -(r + 0.06), h / 2 - 0.01), (0.012, 0.06, 0.006), rgba)
     return CompositeObject(
         name=name, total_size=(r, r, h / 2), locations_relative_to_center=True, density=800, **d
     )
@@ -396,43 +238,11 @@ def make_saucepan_lid(name: str, radius: float = 0.082) -> CompositeObject:
     knob_r, knob_h = SAUCEPAN_LID_KNOB
     disk_half = 0.004
     half = disk_half + knob_h / 2
-    _cylinder(d, "disk", (0, 0, -half + disk_half), radius, disk_half, rgba)
-    _cylinder(d, "knob", (0, 0, half - knob_h / 2), knob_r, knob_h / 2, rgba)
+    cylinder(d, "disk", (0, 0, -half + disk_half), radius, disk_half, rgba)
+    cylinder(d, "knob", (0, 0, half - knob_h / 2), knob_r, knob_h / 2, rgba)
     return CompositeObject(
         name=name, total_size=(radius, radius, half), locations_relative_to_center=True, density=500, **d
     )
-
-
-PARTICLE_SOLREF = (0.004, 1.0)  # stiff contacts (2x the 2 ms step): at the default 0.02 s, particles falling
-# at ~1.5 m/s sank through 6-8 mm bowl floors and came to rest on the table below them
-
-
-def make_particle(name: str, radius: float = 0.006) -> CompositeObject:
-    """One pourable particle (a small sphere; see the Pour notes on why not frictionless).
-
-    Its collision geom has priority 1, so every contact of a particle (with a container, a bowl, the table
-    or another particle) uses the particle's stiff `PARTICLE_SOLREF`.
-    """
-    d: dict = {}
-    add_to_dict(
-        d,
-        geom_types="sphere",
-        geom_locations=(0, 0, 0),
-        geom_quats=(1, 0, 0, 0),
-        geom_sizes=(radius,),
-        geom_names="s",
-        geom_rgbas=(0.9, 0.85, 0.6, 1.0),
-        geom_frictions=(0.6, 0.005, 1e-4),
-        geom_condims=3,
-    )
-    obj = CompositeObject(
-        name=name, total_size=(radius, radius, radius), locations_relative_to_center=True, density=1100, **d
-    )
-    for geom in obj.get_obj().iter("geom"):
-        if geom.get("group") == "0":
-            geom.set("solref", f"{PARTICLE_SOLREF[0]} {PARTICLE_SOLREF[1]}")
-            geom.set("priority", "1")
-    return obj
 
 
 @dataclass(frozen=True)

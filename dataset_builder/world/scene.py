@@ -23,6 +23,7 @@ from robosuite.models.tasks import ManipulationTask  # noqa: E402
 
 from dataset_builder.language.schema import Bowl, GraspObject  # noqa: E402
 from dataset_builder.world import objects as objs  # noqa: E402
+from dataset_builder.world import pour_objects  # noqa: E402
 from dataset_builder.world.lowpoly import decimate_meshes  # noqa: E402
 
 TABLE_SIZE = (0.8, 1.2, 0.05)
@@ -135,7 +136,7 @@ class BimanualTable(TwoArmEnv):
         self.twist_jar = objs.make_twist_jar("twist_jar", shapes.jar)
         self.saucepan = objs.make_saucepan("saucepan", shapes.pan)
         self.saucepan_lid = objs.make_saucepan_lid("saucepan_lid", shapes.pan.lid_radius)
-        self.particles = [objs.make_particle(f"particle{i}") for i in range(self.n_particles)]
+        self.particles = [pour_objects.make_particle(f"particle{i}") for i in range(self.n_particles)]
         everything = [
             *self.grasp_objects.values(),
             *self.bowls.values(),
@@ -145,7 +146,8 @@ class BimanualTable(TwoArmEnv):
         ]
         # Pour's containers (same shapes, with a cavity): compiled only into a world that names them
         self.pour_containers = {
-            k: objs.make_pour_container(pour_container_name(k.value), s) for k, s in shapes.grasp.items()
+            k: pour_objects.make_pour_container(pour_container_name(k.value), s)
+            for k, s in shapes.grasp.items()
         }
         if self.include is not None:
             everything += list(self.pour_containers.values())

@@ -2,10 +2,10 @@
 
 `World` owns one compiled `BimanualTable` model for the life of a process. A 20 Hz control step is one
 C call, `mj_step(m, d, nstep)`, with the 12 arm motors turned into joint position servos (gravity
-compensated) and the Robotiq fingers on their stock position actuators; robosuite's Python OSC runs at
-every substep and costs 3-5x more (../shared/notes/robosuite-1.5.1.md, "Speed").
+compensated) and the Robotiq fingers on their stock position actuators; robosuite's Python OSC controller
+runs at every substep and made a control step 3-5x more expensive.
 
-State and action are 14-vectors, left arm first (ARCHITECTURE.md): 6 joint angles + 1 normalized gripper
+State and action are 14-vectors, left arm first: 6 joint angles + 1 normalized gripper
 opening (1 = fully open, 0 = fully closed) per arm. Determinism: nothing here draws random numbers; all
 randomness comes from the `numpy.random.Generator` an episode passes in, and `reset` restores the model
 to one recorded initial state, so the same seed gives a bitwise identical episode.
@@ -14,13 +14,15 @@ to one recorded initial state, so the same seed gives a bitwise identical episod
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 import dataset_builder.world  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dataset_builder.language.schema import Agent, Color
+from dataset_builder.world.carry import Carried
+from dataset_builder.world.indexing import Body, collision_groups, index_arms, index_body, to_servos
 from dataset_builder.world.objects import SceneShapes
 from dataset_builder.world.scene import FRONT_CAMERA, TABLE_TOP_Z, BimanualTable
 
@@ -28,11 +30,11 @@ CONTROL_HZ = 20
 TIMESTEP = 0.002  # the default physics step; a task may take fewer, longer ones (`World.set_substeps`)
 N_SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))
 # MuJoCo's semi-implicit Euler (its default), not robosuite's implicitfast. The servos' damping, the only
-# stiff velocity term here, is far inside Euler's explicit bound: kv / armature <= 96 / s (SERVO_KV), so
-# h * kv / I <= 0.3 at the longest step (3.125 ms) against the bound of 2. implicitfast's per-step
-# linearisation and factorisation of the mass matrix bought nothing and cost 17% of the physics per episode
-# over the five tasks (paired bench/experts.py; README, Design notes: "Integrator"). Recorded in the
-# provenance; resuming or merging across integrators is refused.
+# stiff velocity term here, is far inside Euler's explicit bound: kv / armature <= 96 / s
+# (`indexing.SERVO_KV`), so h * kv / I <= 0.3 at the longest step (3.125 ms) against the bound of 2.
+# implicitfast's per-step linearisation and factorisation of the mass matrix bought nothing and cost 17% of
+# the physics per episode over the five tasks (paired bench/experts.py; README, Design notes:
+# "Integrator"). Recorded in the provenance; resuming or merging across integrators is refused.
 INTEGRATOR = "euler"
 INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -47,10 +49,6 @@ def timestep_of(substeps: int) -> float:
 
 GRIPPER_CLOSED_CTRL = 0.8  # Robotiq85 finger_joint range 0..0.8 (0 = open)
 RENDER_MSAA = 0  # offscreen multisamples (see `World.render`)
-# Joint servo gains (shoulder pan .. wrist 3); torque limits stay robosuite's (150 / 28 Nm).
-SERVO_KP = np.array([2500.0, 2500.0, 1800.0, 600.0, 600.0, 400.0])
-SERVO_KV = np.array([220.0, 220.0, 160.0, 45.0, 45.0, 30.0])
-GRIPPER_KP = 20.0  # robosuite's value; 40 squeezes the hollow ring objects until they pop out
 JOINT_NAMES = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3", "gripper")
 STATE_NAMES = [f"{side}_{j}" for side in ("left", "right") for j in JOINT_NAMES]
 
@@ -78,97 +76,6 @@ class Lighting:
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)
     intensity: float = 1.0
     ambient: float = 0.0
-
-
-@dataclass
-class Arm:
-    """Indices of one UR5e + Robotiq85 in the compiled model."""
-
-    side: Agent
-    qpos: np.ndarray  # (6,) qpos addresses of the arm joints
-    dof: np.ndarray  # (6,) dof addresses of the arm joints
-    act: np.ndarray  # (6,) arm actuator ids
-    grip_act: np.ndarray  # (2,) finger actuator ids
-    finger_qpos: int  # qpos address of the driving finger joint
-    site: int  # grip site id (z = approach, x = closing direction)
-    geoms: np.ndarray  # every geom of arm + gripper
-    gripper_geoms: np.ndarray  # gripper geoms only
-    pad_geoms: dict[str, np.ndarray] = field(default_factory=dict)  # "left"/"right" finger geoms
-    lo: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    hi: np.ndarray = field(default_factory=lambda: np.zeros(6))
-
-
-@dataclass
-class Body:
-    """A movable object: its root body, free joint addresses and geoms."""
-
-    name: str
-    body: int
-    qpos: int  # address of the 7 free-joint qpos
-    dof: int  # address of the 6 free-joint dofs
-    geoms: np.ndarray
-    visual_geoms: np.ndarray
-    contype: np.ndarray
-    conaffinity: np.ndarray
-    half_height: float
-
-
-def _quat_left(q: np.ndarray) -> np.ndarray:
-    """The (4, 4) matrix L with L @ b = q * b (Hamilton product, quaternions as w, x, y, z)."""
-    w, x, y, z = q
-    return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
-
-
-def _quat_mat(q: np.ndarray) -> np.ndarray:
-    """The rotation matrix of a unit quaternion (w, x, y, z)."""
-    out = np.empty(9)
-    mujoco.mju_quat2Mat(out, q / np.linalg.norm(q))
-    return out.reshape(3, 3)
-
-
-@dataclass
-class _Carried:
-    """Particles fixed in a carrier's frame (`World.carry_particles`): poses relative to its free joint."""
-
-    carrier: Body
-    parts: list[Body]
-    qpos: np.ndarray  # (n, 7) qpos addresses of the particles' free joints
-    dof: np.ndarray  # (n, 6) dof addresses
-    p_rel: np.ndarray  # (n, 3) positions in the carrier's frame
-    q_rel: np.ndarray  # (n, 4) orientations relative to the carrier's
-    R_rel: np.ndarray  # (n, 3, 3) the same as rotation matrices
-
-    @classmethod
-    def of(cls, d: mujoco.MjData, carrier: Body, parts: list[Body]) -> _Carried:
-        qpos = np.array([np.arange(p.qpos, p.qpos + 7) for p in parts])
-        dof = np.array([np.arange(p.dof, p.dof + 6) for p in parts])
-        c = d.qpos[carrier.qpos : carrier.qpos + 7]
-        q_inv = c[3:] * (1.0, -1.0, -1.0, -1.0) / np.dot(c[3:], c[3:])
-        pq = d.qpos[qpos]
-        p_rel = (pq[:, :3] - c[:3]) @ _quat_mat(c[3:])  # R^T (p - c), row-wise
-        q_rel = pq[:, 3:] @ _quat_left(q_inv).T
-        R_rel = np.array([_quat_mat(q) for q in q_rel])
-        return cls(carrier, parts, qpos, dof, p_rel, q_rel, R_rel)
-
-    def sync(self, d: mujoco.MjData) -> None:
-        """Puts every particle at its place in the carrier's frame, moving with the carrier."""
-        c = d.qpos[self.carrier.qpos : self.carrier.qpos + 7]
-        v = d.qvel[self.carrier.dof : self.carrier.dof + 6]
-        R = _quat_mat(c[3:])
-        offset = self.p_rel @ R.T
-        d.qpos[self.qpos[:, :3]] = c[:3] + offset
-        d.qpos[self.qpos[:, 3:]] = self.q_rel @ _quat_left(c[3:]).T
-        # free joints: linear velocity in the world frame, angular in the body's own
-        d.qvel[self.dof[:, :3]] = v[:3] + np.cross(R @ v[3:], offset)
-        d.qvel[self.dof[:, 3:]] = self.R_rel.transpose(0, 2, 1) @ v[3:]  # R_rel^T w: each particle's frame
-
-
-def _subtree_bodies(m: mujoco.MjModel, root: int) -> list[int]:
-    out = [root]
-    for b in range(root + 1, m.nbody):
-        if m.body_parentid[b] in out:
-            out.append(b)
-    return out
 
 
 class World:
@@ -213,13 +120,13 @@ class World:
             # a pour episode); conjugate gradient reached the same outcome in 5.3 s (bench/experts.py).
             self.m.opt.solver = mujoco.mjtSolver.mjSOL_CG
         self.camera_size = camera_size
-        self.arms = {arm.side: arm for arm in self._make_arms()}
-        self.bodies = {name: self._make_body(name) for name in self.env.all_objects}
-        self.particles = [self._make_body(p.name) for p in self.env.particles]
-        self._carried: _Carried | None = None
+        self.arms = {arm.side: arm for arm in index_arms(self.m, self.env.robots)}
+        self.bodies = {name: index_body(self.m, name, obj) for name, obj in self.env.all_objects.items()}
+        self.particles = [index_body(self.m, p.name, p) for p in self.env.particles]
+        self._carried: Carried | None = None
         self.carry_enabled = carry_particles
-        self._to_servos()
-        self._collision_groups()
+        to_servos(self.m, list(self.arms.values()))
+        collision_groups(self.m, self.arms)
         self.table_geom = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_GEOM, "table_collision")
         hinge = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, "twist_jar_lid_hinge")
         self.lid_hinge_qpos = int(self.m.jnt_qposadr[hinge]) if hinge >= 0 else -1  # -1: no twist jar
@@ -230,94 +137,6 @@ class World:
         self.reset()
 
     # ----------------------------------------------------------------------------------------- build
-    def _joint(self, name: str) -> int:
-        j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, name)
-        if j < 0:
-            raise KeyError(f"joint {name!r} not in the model")
-        return j
-
-    def _make_arms(self) -> list[Arm]:
-        m = self.m
-        arms = []
-        for robot, side in zip(self.env.robots, (Agent.RIGHT, Agent.LEFT), strict=True):
-            qpos = np.array(robot._ref_joint_pos_indexes)
-            dof = np.array(robot._ref_joint_vel_indexes)
-            act = np.array(robot._ref_arm_joint_actuator_indexes)
-            gripper = robot.gripper["right"]
-            grip_act = np.array([m.actuator(a).id for a in gripper.actuators])
-            finger_qpos = int(m.jnt_qposadr[self._joint(gripper.joints[0])])
-            site = m.site(gripper.important_sites["grip_site"]).id
-            root = m.body(robot.robot_model.root_body).id
-            bodies = _subtree_bodies(m, root)
-            geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies])
-            gbody = m.body(gripper.root_body).id
-            gbodies = _subtree_bodies(m, gbody)
-            ggeoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in gbodies])
-            pads = {
-                s: np.array(
-                    [
-                        m.geom(n).id
-                        for k in (f"{s}_finger", f"{s}_fingerpad")
-                        for n in gripper.important_geoms[k]
-                    ]
-                )
-                for s in ("left", "right")
-            }
-            lo, hi = m.jnt_range[[m.dof_jntid[i] for i in dof]].T
-            arms.append(Arm(side, qpos, dof, act, grip_act, finger_qpos, site, geoms, ggeoms, pads, lo, hi))
-            m.body_gravcomp[bodies] = 1.0
-        return arms
-
-    def _make_body(self, name: str) -> Body:
-        m = self.m
-        obj = self.env.all_objects.get(name) or next(p for p in self.env.particles if p.name == name)
-        b = m.body(obj.root_body).id
-        bodies = _subtree_bodies(m, b)
-        geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies])
-        vis = np.array([g for g in geoms if m.geom_group[g] == 1])
-        jnt = m.body_jntadr[b]
-        return Body(
-            name,
-            b,
-            int(m.jnt_qposadr[jnt]),
-            int(m.jnt_dofadr[jnt]),
-            geoms,
-            vis,
-            m.geom_contype[geoms].copy(),
-            m.geom_conaffinity[geoms].copy(),
-            float(abs(obj.bottom_offset[2])),
-        )
-
-    def _to_servos(self) -> None:
-        m = self.m
-        for arm in self.arms.values():
-            for a, kp, kv in zip(arm.act, SERVO_KP, SERVO_KV, strict=True):
-                m.actuator_forcelimited[a] = 1
-                m.actuator_forcerange[a] = m.actuator_ctrlrange[a]
-                m.actuator_ctrllimited[a] = 0
-                m.actuator_gaintype[a] = mujoco.mjtGain.mjGAIN_FIXED
-                m.actuator_gainprm[a, :3] = (kp, 0, 0)
-                m.actuator_biastype[a] = mujoco.mjtBias.mjBIAS_AFFINE
-                m.actuator_biasprm[a, :3] = (0, -kp, -kv)
-            m.actuator_gainprm[arm.grip_act, 0] = GRIPPER_KP
-            m.actuator_biasprm[arm.grip_act, 1] = -GRIPPER_KP
-
-    def _collision_groups(self) -> None:
-        """No collisions among one arm's own links; arms still collide with each other, grippers, the world.
-
-        Bit 0 is the world (table, mounts, objects, grippers); bit 1 the left arm's links, bit 2 the right
-        arm's. MuJoCo collides two geoms when (contype1 & conaffinity2) or (contype2 & conaffinity1). The
-        grippers keep their own contacts: the Robotiq's finger links rest on them (without them the
-        linkage goes unstable). The links' mesh-mesh self checks cost a third of every step.
-        """
-        m = self.m
-        for side, bit, other in ((Agent.LEFT, 2, 4), (Agent.RIGHT, 4, 2)):
-            arm = self.arms[side]
-            g = np.setdiff1d(arm.geoms, arm.gripper_geoms)
-            g = g[(m.geom_contype[g] | m.geom_conaffinity[g]) > 0]
-            m.geom_contype[g] = bit
-            m.geom_conaffinity[g] = 1 | other
-
     # ----------------------------------------------------------------------------------------- episode
     def reset(self) -> None:
         """Restores the initial state: arms at home, grippers open, every object parked."""
@@ -474,7 +293,7 @@ class World:
             self.m.geom_contype[p.geoms] = 0
             self.m.geom_conaffinity[p.geoms] = 0
             self.d.xfrc_applied[p.body, 2] = -self.m.opt.gravity[2] * self.m.body_subtreemass[p.body]
-        self._carried = _Carried.of(self.d, self.body(name), parts)
+        self._carried = Carried.of(self.d, self.body(name), parts)
         self._carried.sync(self.d)  # moving with the container from the first step
 
     def release_particles(self) -> None:

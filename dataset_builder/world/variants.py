@@ -29,8 +29,8 @@ from dataset_builder.world.objects import (
     JarShape,
     PanShape,
     SceneShapes,
-    pour_cavity,
 )
+from dataset_builder.world.pour_objects import pour_cavity
 
 RADIUS_RANGE = (0.028, 0.038)  # graspable containers (see the module docstring)
 HEIGHT_RANGE = (0.11, 0.19)

@@ -95,7 +95,7 @@ def _height(world, task, spec) -> float:
 
 def test_every_variant_fits_the_gripper_and_holds_the_particles():
     from dataset_builder.tasks.pour import N_PARTICLES, PARTICLE_RADIUS, lattice_layer
-    from dataset_builder.world.objects import pour_cavity
+    from dataset_builder.world.pour_objects import pour_cavity
     from dataset_builder.world.variants import MIN_POUR_SOLID, VARIANTS
     from policies_free_scripts.pour import GRASP_HEIGHT
 

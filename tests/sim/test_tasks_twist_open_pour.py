@@ -1,11 +1,7 @@
-"""Twist, Open and Pour: experts succeed, tags are measured from the simulator, episodes are deterministic.
+"""Twist, Open and Pour: experts succeed, tags are measured from the simulator (determinism: its own file).
 
 Each task runs in its own world (`WorldPool`: only the task's objects and particles are compiled).
 """
-
-import hashlib
-import subprocess
-import sys
 
 import mujoco
 import numpy as np
@@ -190,7 +186,8 @@ def test_pour_quantity_tag_follows_the_measured_fraction(pool, monkeypatch, plan
         particle_counts,
         quantity,
     )
-    from dataset_builder.world.objects import GRASP_SHAPES, pour_cavity
+    from dataset_builder.world.objects import GRASP_SHAPES
+    from dataset_builder.world.pour_objects import pour_cavity
 
     sample = PourTask.sample
 
@@ -272,32 +269,3 @@ def test_pour_particles_ride_with_the_container_until_the_tilt(pool):
     ok, reason = impl.check_success(w, spec)
     assert ok, reason
     assert impl.tags(w, spec)["quantity"] in {q.value for q in Quantity}
-
-
-# ----------------------------------------------------------------------------------------- determinism
-_DIGEST = """
-import hashlib, sys, numpy as np
-from dataset_builder.episode import WorldPool, run_episode
-pool = WorldPool()
-for task, seed in (("twist", 5), ("open", 5), ("pour", 5)):
-    w = pool.get(task)
-    ep = run_episode(w, task, seed, render=False)
-    h = hashlib.sha256()
-    for a in (ep.states, ep.actions, w.d.qpos, w.d.qvel):
-        h.update(np.ascontiguousarray(a).tobytes())
-    print(task, ep.success, h.hexdigest())
-"""
-
-
-@pytest.mark.slow
-def test_same_seed_gives_bitwise_identical_episodes_across_processes():
-    outs = [
-        subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True).stdout
-        for _ in range(2)
-    ]
-    lines = [
-        [ln for ln in o.splitlines() if ln.split()[:1] and ln.split()[0] in ("twist", "open", "pour")]
-        for o in outs
-    ]
-    assert len(lines[0]) == 3 and lines[0] == lines[1]
-    assert hashlib.sha256(outs[0].encode()).hexdigest()  # digests printed

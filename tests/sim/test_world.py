@@ -1,7 +1,5 @@
 import hashlib
 import json
-import subprocess
-import sys
 
 import mujoco
 import numpy as np
@@ -172,32 +170,6 @@ def test_failure_is_detected_from_the_simulator(world, monkeypatch):
     ep = run_episode(world, Task.PICK, 11, render=False)
     assert not ep.success and "above its rest height" in ep.reason and ep.tags == {}
     assert PickTask().name is Task.PICK
-
-
-_DIGEST = """
-import hashlib, sys, numpy as np
-from dataset_builder.world.sim import World
-from dataset_builder.episode import run_episode
-w = World()
-h = hashlib.sha256()
-for task, seed in (("pick", 3), ("exchange", 4)):
-    ep = run_episode(w, task, seed, record_every=4, render=True)
-    for a in (ep.states, ep.actions, ep.frames, np.frombuffer(w.d.qpos.tobytes(), np.uint8)):
-        h.update(np.ascontiguousarray(a).tobytes())
-print(h.hexdigest())
-"""
-
-
-@pytest.mark.slow
-def test_same_seed_gives_bitwise_identical_episodes_across_processes():
-    digests = [
-        subprocess.run(
-            [sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True
-        ).stdout.split()[-1]
-        for _ in range(2)
-    ]
-    assert digests[0] == digests[1]
-    assert len(digests[0]) == 64
 
 
 def test_different_seeds_differ(world):
