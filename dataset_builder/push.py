@@ -28,6 +28,8 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+from dataset_builder.cli import cli_main
+
 logger = logging.getLogger(__name__)
 
 # URL fragment of a Hub API call -> the step of the upload it belongs to (for error messages)
@@ -52,15 +54,16 @@ class PushError(RuntimeError):
         super().__init__(message)
         self.refused = refused
 
+    @property
+    def exit_code(self) -> int:
+        """The CLI's exit code: 2 refused before any request, 1 failed on the way."""
+        return 2 if self.refused else 1
 
-def check_push_target(repo_id: str) -> None:
-    """Checks, without any request, that an upload to `repo_id` can start.
 
-    Args:
-        repo_id: The target dataset repository, `namespace/name`.
+def upload_problem(repo_id: str) -> str | None:
+    """Why an upload to the Hub repo `repo_id` (dataset or model) cannot start; None when it can.
 
-    Raises:
-        PushError: The repo id is malformed, no token is available, or huggingface_hub is in offline mode.
+    Checked without any request: the repo id's form, huggingface_hub's offline mode, a token.
     """
     from huggingface_hub import constants, get_token
     from huggingface_hub.errors import HFValidationError
@@ -69,21 +72,27 @@ def check_push_target(repo_id: str) -> None:
     try:
         validate_repo_id(repo_id)
     except HFValidationError as e:
-        raise PushError(f"invalid repo id {repo_id!r}: {e}", refused=True) from None
+        return f"invalid repo id {repo_id!r}: {e}"
     if "/" not in repo_id or repo_id.startswith("local/"):
-        raise PushError(
-            f"repo id {repo_id!r} must be 'namespace/name' with your user or organization name as namespace",
-            refused=True,
+        return (
+            f"repo id {repo_id!r} must be 'namespace/name' with your user or organization name as namespace"
         )
     if constants.HF_HUB_OFFLINE:
-        raise PushError(
-            f"cannot upload to {repo_id}: HF_HUB_OFFLINE is set; unset it to upload", refused=True
-        )
+        return f"cannot upload to {repo_id}: HF_HUB_OFFLINE is set; unset it to upload"
     if get_token() is None:
-        raise PushError(
-            f"cannot upload to {repo_id}: no Hugging Face token; set HF_TOKEN or run `hf auth login`",
-            refused=True,
-        )
+        return f"cannot upload to {repo_id}: no Hugging Face token; set HF_TOKEN or run `hf auth login`"
+    return None
+
+
+def check_push_target(repo_id: str) -> None:
+    """Checks, without any request, that an upload to the dataset repo `repo_id` can start.
+
+    Raises:
+        PushError: The repo id is malformed, no token is available, or huggingface_hub is in offline mode.
+    """
+    problem = upload_problem(repo_id)
+    if problem is not None:
+        raise PushError(problem, refused=True)
 
 
 def hub_card(root: Path, repo_id: str):
@@ -190,10 +199,7 @@ def push_dataset(root: str | Path, repo_id: str, private: bool = False, decode_v
         try:
             report = validate(root, repo_id, decode_video=decode_video)
         except DatasetError as e:
-            why = str(e)
-            if "OfflineModeIsEnabled" in why:  # lerobot found files missing and turned to the Hub
-                why = f"{root} is incomplete: LeRobotDataset cannot load it without downloading files"
-            raise PushError(f"not uploading to {repo_id}: {why}", refused=True) from None
+            raise PushError(f"not uploading to {repo_id}: {e}", refused=True) from None
         if not report.ok:
             raise PushError(
                 f"not uploading {root} to {repo_id}: validation failed\n{report.text()}", refused=True
@@ -221,6 +227,7 @@ def push_dataset(root: str | Path, repo_id: str, private: bool = False, decode_v
     return url
 
 
+@cli_main(PushError)
 def main(argv: list[str] | None = None) -> int:
     """CLI: `python -m dataset_builder.push ROOT --repo-id ID [--private] [--no-video]`."""
     p = argparse.ArgumentParser(prog="python -m dataset_builder.push", description=__doc__.splitlines()[0])
@@ -230,11 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-video", action="store_true", help="validation skips decoding first/last frames")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        url = push_dataset(args.root, args.repo_id, private=args.private, decode_video=not args.no_video)
-    except PushError as e:
-        print(f"error: {e}", file=sys.stderr)  # noqa: T201
-        return 2 if e.refused else 1
+    url = push_dataset(args.root, args.repo_id, private=args.private, decode_video=not args.no_video)
     print(url)  # noqa: T201
     return 0
 

@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
+from dataset_builder.cli import cli_main
 from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS
 from robodesc.data import DatasetConfig, EpisodeIndex, JointSampling, resample_joints
 from robodesc.evaluate import CheckpointError, load_checkpoint
@@ -219,13 +220,14 @@ def describe(cfg: DescribeConfig) -> Description:
     )
 
 
+@cli_main(CheckpointError, ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.describe --help``): prints the sentence and confidences."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    cfg = draccus.parse(DescribeConfig, args=argv)
+    cfg = draccus.parse(DescribeConfig, args=argv)  # bad flags: one line from cli_main
     try:
         result = describe(cfg)
-    except (CheckpointError, ValueError, FileNotFoundError) as e:
+    except (CheckpointError, ValueError, OSError) as e:
         logger.error("%s", e)
         return 2
     sys.stdout.write(result.format())

@@ -31,6 +31,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from dataset_builder.cli import cli_main
 from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE
 from robodesc.data import (
     BATCH_EPISODE,
@@ -452,6 +453,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     return results
 
 
+@cli_main(CheckpointError, ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.evaluate --help``)."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

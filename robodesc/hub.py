@@ -8,10 +8,11 @@
 
 A push checks the target (repo id, a token, not offline) and the checkpoint (it must load), renders the
 model card (``cards.model_card``) in memory, stages a copy of ``config.json``, ``model.safetensors``,
-``tokenizer.json``, ``train_config.json``, ``results.json``, ``README.md`` (the card) and the evaluation
-figures (``figures/``) in a temporary folder, then creates the model repo and uploads that folder in one
-commit. The checkpoint folder is only read. A failure raises ``HubPushError`` naming the repo, the step and
-the cause; the CLI exits 2 when the push was refused before any request and 1 when it failed on the way.
+``tokenizer.json``, ``checksums.json``, ``train_config.json``, ``results.json``, ``README.md`` (the card)
+and the evaluation figures (``figures/``) in a temporary folder, then creates the model repo and uploads
+that folder in one commit. The checkpoint folder is only read. A failure raises ``HubPushError`` naming the
+repo, the step and the cause; the CLI exits 2 when the push was refused before any request and 1 when it
+failed on the way.
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from dataset_builder.push import what_failed
-from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, WEIGHTS_FILE
+from dataset_builder.cli import cli_main
+from dataset_builder.push import upload_problem, what_failed
+from robodesc.constants import CHECKSUMS_FILE, CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, WEIGHTS_FILE
 from robodesc.models import MODELS, RobodescModel
 
 logger = logging.getLogger(__name__)
@@ -53,6 +55,11 @@ class HubPushError(RuntimeError):
         super().__init__(message)
         self.refused = refused
 
+    @property
+    def exit_code(self) -> int:
+        """The CLI's exit code: 2 refused before any request, 1 failed on the way."""
+        return 2 if self.refused else 1
+
 
 def check_target(repo_id: str) -> None:
     """Check, without any request, that an upload to the model repo ``repo_id`` can start.
@@ -60,32 +67,16 @@ def check_target(repo_id: str) -> None:
     Raises:
         HubPushError: Malformed repo id, no token, or huggingface_hub in offline mode.
     """
-    from huggingface_hub import constants, get_token
-    from huggingface_hub.errors import HFValidationError
-    from huggingface_hub.utils import validate_repo_id
-
-    try:
-        validate_repo_id(repo_id)
-    except HFValidationError as e:
-        raise HubPushError(f"invalid repo id {repo_id!r}: {e}", refused=True) from None
-    if "/" not in repo_id or repo_id.startswith("local/"):
-        raise HubPushError(
-            f"repo id {repo_id!r} must be 'namespace/name' with your user or organization name", refused=True
-        )
-    if constants.HF_HUB_OFFLINE:
-        raise HubPushError(f"cannot upload to {repo_id}: HF_HUB_OFFLINE is set; unset it", refused=True)
-    if get_token() is None:
-        raise HubPushError(
-            f"cannot upload to {repo_id}: no Hugging Face token; set HF_TOKEN or run `hf auth login`",
-            refused=True,
-        )
+    problem = upload_problem(repo_id)
+    if problem is not None:
+        raise HubPushError(problem, refused=True)
 
 
 def stage(checkpoint: Path, results: dict | None, repo_id: str, folder: Path) -> list[str]:
     """Copy what is uploaded into ``folder`` (the checkpoint is only read); returns the relative paths."""
     from cards.model_card import FIGURES_DIR, render_model_card
 
-    for name in (CONFIG_FILE, WEIGHTS_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE):
+    for name in (CONFIG_FILE, WEIGHTS_FILE, TOKENIZER_FILE, CHECKSUMS_FILE, TRAIN_CONFIG_FILE):
         if (checkpoint / name).is_file():
             shutil.copy2(checkpoint / name, folder / name)
     if results is not None:
@@ -183,6 +174,7 @@ def from_pretrained(repo_id_or_path: str | Path, **kwargs: Any) -> RobodescModel
     return MODELS[kind][1].from_pretrained(source, **kwargs)
 
 
+@cli_main(HubPushError)
 def main(argv: list[str] | None = None) -> int:
     """CLI: ``python -m robodesc.hub push --checkpoint DIR --repo-id ID [--results JSON] [--private]``."""
     p = argparse.ArgumentParser(prog="python -m robodesc.hub", description=__doc__.splitlines()[0])
@@ -194,11 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     push.add_argument("--private", action="store_true", help="create the repository private")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        url = push_model(args.checkpoint, args.repo_id, args.results, private=args.private)
-    except HubPushError as e:
-        sys.stderr.write(f"error: {e}\n")
-        return 2 if e.refused else 1
+    url = push_model(args.checkpoint, args.repo_id, args.results, private=args.private)
     sys.stdout.write(url + "\n")
     return 0
 

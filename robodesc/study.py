@@ -43,6 +43,7 @@ from pathlib import Path
 import draccus
 from draccus.utils import ParsingError
 
+from dataset_builder.cli import cli_main
 from robodesc.data import DatasetConfig, EpisodeIndex
 from robodesc.metrics import TAG_METRIC_KEYS
 from robodesc.models import ModelConfig
@@ -457,6 +458,7 @@ COMMANDS = {
 }
 
 
+@cli_main(ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point: ``python -m robodesc.study {comparison,generalization,readme} --help``."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

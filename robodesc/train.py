@@ -46,6 +46,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from dataset_builder.cli import cli_main
 from robodesc.checkpoints import (
     check_resumable,
     checkpoint_dir,
@@ -464,6 +465,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     return TrainResult(checkpoint_dir(cfg.output_dir, step), step, last_loss, val, history)
 
 
+@cli_main(ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.train --help``)."""
     main_process = int(os.environ.get("RANK", "0")) == 0  # other processes of `accelerate launch` log less

@@ -183,7 +183,7 @@ def test_record_push_to_hub_without_token_stops_before_recording(record_cli, fak
     monkeypatch.delenv("HF_TOKEN")
     run, calls = record_cli
     assert run("--push_to_hub", REPO) == 2
-    assert calls == [] and "nothing was pick_exchange_recording" in capsys.readouterr().err
+    assert calls == [] and "nothing was recorded" in capsys.readouterr().err
 
 
 def test_an_incomplete_dataset_is_refused_not_repaired_from_the_hub(

@@ -155,9 +155,8 @@ def test_existing_dataset_with_other_settings_is_refused(pick_exchange_recording
     _, root, _ = pick_exchange_recording
     with pytest.raises(RecordError, match="other settings"):
         record(RecordConfig(tasks="pick", episodes=5, root=str(root), seed=5), progress=False)
-    cfg, _, _ = (
-        pick_exchange_recording  # the same settings but Pour's particles simulated throughout: other data
-    )
+    # the same settings but Pour's particles simulated throughout: other data
+    cfg, _, _ = pick_exchange_recording
     other = RecordConfig(**{**vars(cfg), "episodes": 5, "carry_particles": False})
     with pytest.raises(RecordError, match=r"--carry_particles True \(this command: False\)"):
         record(other, progress=False)

@@ -12,7 +12,7 @@ from fakehub.server import running_fake_hub
 from huggingface_hub.errors import EntryNotFoundError
 from safetensors.torch import load_file
 
-from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, WEIGHTS_FILE
+from robodesc.constants import CHECKSUMS_FILE, CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, WEIGHTS_FILE
 from robodesc.data import DatasetConfig
 from robodesc.evaluate import EvalConfig, evaluate
 from robodesc.hub import HubPushError, from_pretrained, main, push_model
@@ -81,7 +81,15 @@ def test_push_then_load_back(trained_checkpoint, evaluated, fake_hub, tmp_path):
     uploaded = {p.relative_to(files).as_posix() for p in files.rglob("*") if p.is_file()}
     assert (
         uploaded
-        == {CONFIG_FILE, WEIGHTS_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, "results.json", "README.md"}
+        == {
+            CONFIG_FILE,
+            WEIGHTS_FILE,
+            TOKENIZER_FILE,
+            CHECKSUMS_FILE,
+            TRAIN_CONFIG_FILE,
+            "results.json",
+            "README.md",
+        }
         | figures
     )
     for name in (CONFIG_FILE, WEIGHTS_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE):
