@@ -1,7 +1,8 @@
 # robodesc: the targets the README names.
-#   make demo   set up .venv, then record a few episodes of every implemented task into ./demo_output
-#   make test   set up .venv, then run the test suite
-#   make lint   ruff check + format check
+#   make demo       set up .venv, then record a few episodes of every implemented task into ./demo_output
+#   make test       set up .venv, then run the test suite
+#   make test-fast  the inner loop: no simulation (no recorded dataset), nothing slow
+#   make lint       ruff check + format check
 SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -23,7 +24,7 @@ test: setup
 	$(PY) -m pytest -q -m "not gpu"
 
 test-fast: setup
-	$(PY) -m pytest -q -m "not slow and not gpu"
+	$(PY) -m pytest -q -m "not slow and not sim and not gpu"
 
 lint: setup
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from tag_examples import EXCHANGE, TWIST
 
 from dataset_builder.language import check_tags, generate, vocabulary
 
@@ -28,14 +29,7 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
 def test_parse() -> None:
     proc = _run("parse", "The blue mug was handed to the right robot.")
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout) == {
-        "task": "exchange",
-        "action": "exchange",
-        "agent1": "left robot",
-        "agent2": "right robot",
-        "color": "blue",
-        "object": "mug",
-    }
+    assert json.loads(proc.stdout) == EXCHANGE
 
 
 def test_parse_with_task() -> None:
@@ -64,8 +58,7 @@ def test_generate_is_reproducible() -> None:
 
 
 def test_generate_from_tags() -> None:
-    tags = {"task": "twist", "action": "twist", "agent": "right robot", "object": "jar lid"}
-    proc = _run("generate", "--tags", json.dumps(tags), "--seed", "1")
+    proc = _run("generate", "--tags", json.dumps(TWIST), "--seed", "1")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["canonical"] == "The right robot twisted the jar lid."
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 import random
 
 import pytest
+from tag_examples import PICK, POUR
 
 from dataset_builder.language import (
     MISSING,
@@ -17,25 +18,6 @@ from dataset_builder.language import (
 from dataset_builder.language.inverse import tokenize
 
 TASKS = [t.value for t in Task]
-POUR = {
-    "task": "pour",
-    "action": "pour",
-    "agent": "left robot",
-    "color1": "red",
-    "object1": "mug",
-    "color2": "orange",
-    "object2": "small circular bowl",
-    "direction": "left",
-    "quantity": "partially",
-}
-PICK = {
-    "task": "pick",
-    "action": "pick",
-    "agent": "left robot",
-    "color": "red",
-    "object": "mug",
-    "direction": "front",
-}
 
 
 def _assert_well_formed(out: dict, task: str | None) -> None:

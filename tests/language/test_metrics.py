@@ -3,46 +3,11 @@ from __future__ import annotations
 import random
 
 import pytest
+from tag_examples import EXCHANGE, OPEN, PICK, POUR_THESIS, TWIST
 
 from dataset_builder.language import TagAccuracy, Task, generate, sample_tags, tag_correctness, tag_metrics
 
-PICK = {
-    "task": "pick",
-    "action": "pick",
-    "agent": "left robot",
-    "color": "red",
-    "object": "mug",
-    "direction": "front",
-}
-EXCHANGE = {
-    "task": "exchange",
-    "action": "exchange",
-    "agent1": "left robot",
-    "agent2": "right robot",
-    "color": "blue",
-    "object": "mug",
-}
-TWIST = {"task": "twist", "action": "twist", "agent": "right robot", "object": "jar lid"}
-OPEN = {
-    "task": "open",
-    "action": "open",
-    "agent": "left robot",
-    "object": "saucepan lid",
-    "direction": "right",
-}
-POUR = {
-    "task": "pour",
-    "action": "pour",
-    "agent": "right robot",
-    "color1": "blue",
-    "object1": "bottle",
-    "color2": "gray",
-    "object2": "small circular bowl",
-    "direction": "top right",
-    "quantity": "partially",
-}
-
-GROUND_TRUTH = [PICK, EXCHANGE, TWIST, OPEN, POUR]
+GROUND_TRUTH = [PICK, EXCHANGE, TWIST, OPEN, POUR_THESIS]
 PREDICTIONS = [
     # all 5 tags right
     "The left robot took the red mug from the front of the table.",
@@ -114,8 +79,8 @@ def test_tag_correctness_per_item() -> None:
         "color": True,
         "object": True,
     }
-    assert tag_correctness(PREDICTIONS[4], POUR)["color2"] is False
-    assert sum(tag_correctness(PREDICTIONS[4], POUR).values()) == 7
+    assert tag_correctness(PREDICTIONS[4], POUR_THESIS)["color2"] is False
+    assert sum(tag_correctness(PREDICTIONS[4], POUR_THESIS).values()) == 7
 
 
 def test_not_applicable_metrics_are_none() -> None:

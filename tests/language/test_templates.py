@@ -4,6 +4,7 @@ import random
 from collections import Counter
 
 import pytest
+from tag_examples import EXCHANGE, OPEN, PICK, POUR, POUR_THESIS, TWIST
 
 import dataset_builder.language.templates as templates
 from dataset_builder.language import (
@@ -19,53 +20,6 @@ from dataset_builder.language import (
 from dataset_builder.language.templates import N_PARAPHRASES, structures, variants
 
 TASKS = [t.value for t in Task]
-
-PICK = {
-    "task": "pick",
-    "action": "pick",
-    "agent": "left robot",
-    "color": "red",
-    "object": "mug",
-    "direction": "front",
-}
-EXCHANGE = {
-    "task": "exchange",
-    "action": "exchange",
-    "agent1": "left robot",
-    "agent2": "right robot",
-    "color": "blue",
-    "object": "mug",
-}
-TWIST = {"task": "twist", "action": "twist", "agent": "right robot", "object": "jar lid"}
-OPEN = {
-    "task": "open",
-    "action": "open",
-    "agent": "left robot",
-    "object": "saucepan lid",
-    "direction": "right",
-}
-POUR_THESIS = {
-    "task": "pour",
-    "action": "pour",
-    "agent": "right robot",
-    "color1": "blue",
-    "object1": "bottle",
-    "color2": "gray",
-    "object2": "small circular bowl",
-    "direction": "top right",
-    "quantity": "partially",
-}
-POUR = {
-    "task": "pour",
-    "action": "pour",
-    "agent": "left robot",
-    "color1": "red",
-    "object1": "mug",
-    "color2": "orange",
-    "object2": "small circular bowl",
-    "direction": "left",
-    "quantity": "partially",
-}
 
 
 def _all_sentences(tags: dict) -> set[str]:

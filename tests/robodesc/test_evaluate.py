@@ -63,20 +63,10 @@ def test_predictions_agree_with_the_all_metric(evaluated):
     assert sorted(results["per_task"]) == sorted({r["tags"]["task"] for r in rows})
 
 
-def test_per_task_metrics_separate_the_tasks():
+def test_per_task_metrics_separate_the_tasks(example_tags):
     from robodesc.metrics import per_task_metrics
 
-    tags = [
-        {
-            "task": "pick",
-            "action": "pick",
-            "agent": "left robot",
-            "color": "red",
-            "object": "mug",
-            "direction": "front",
-        },
-        {"task": "twist", "action": "twist", "agent": "right robot", "object": "jar lid"},
-    ]
+    tags = [example_tags["pick"], example_tags["twist"]]
     preds = [
         "the left robot took the blue mug from the front of the table",
         "the right robot twisted the jar lid",
