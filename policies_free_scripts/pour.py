@@ -97,6 +97,38 @@ def pour_frame(world, side: Agent, bowl_xy) -> tuple[np.ndarray, np.ndarray]:
     return a, c
 
 
+def _pour_pose(world, spec, side: Agent, plan: PourPlan):
+    """Where the grip site goes to pour, planned on the container as it sits in the hand.
+
+    Returns:
+        (site position, site rotation, the roll's sign that tips the top towards the bowl, the direction
+        c the opening swings to).
+    """
+    site, R_site = world.site_pose(side)
+    c_pos, c_R = world.pose(spec.body)
+    p_rel, R_rel = R_site.T @ (c_pos - site), R_site.T @ c_R  # container in the site frame
+    bowl, _ = world.pose(spec.bowl_body)
+    rim = bowl[2] + world.body(spec.bowl_body).half_height
+    a, c = pour_frame(world, side, bowl[:2])
+    R_pour = grip_rotation(a, -np.cross(UP, a))  # fingers horizontal, site y down (like R_side)
+    up = R_pour @ R_rel @ UP
+    s = 1.0 if (R_pour @ _rot_z(0.1) @ R_rel @ UP - up) @ c > 0 else -1.0  # roll that tips the top to c
+    shape = spec.cup(world)
+    ring = _rim(p_rel, R_rel, shape.height, pour_cavity(shape)[0])
+
+    def lip(tilt: float) -> np.ndarray:  # the rim's lowest point at a tilt, from the grip site (world)
+        pts = ring @ (R_pour @ _rot_z(s * tilt)).T
+        return pts[int(np.argmin(pts[:, 2]))]
+
+    aim = lip(min(AIM_TILT_NECK if spec.necked else AIM_TILT, plan.max_tilt))
+    low = min(lip(t)[2] for t in np.linspace(0.0, plan.max_tilt, 12))
+    below = site[2] - (c_pos[2] - world.body(spec.body).half_height)  # grip site above the bottom
+    z = max(rim + LIP_CLEARANCE - low, rim + BOTTOM_CLEARANCE + below)
+    short = AIM_SHORT_NECK if spec.necked else AIM_SHORT
+    target = bowl[:2] - short * c[:2]  # where the lip should be when the particles start to flow
+    return np.array([target[0] - aim[0], target[1] - aim[1], z]), R_pour, s, c
+
+
 def expert(world, spec) -> Actions:
     """Scripted Pour for a `dataset_builder.tasks.pour.PourSpec`."""
     mo = Motion(world)
@@ -127,29 +159,7 @@ def expert(world, spec) -> Actions:
     site, _ = world.site_pose(side)
     yield from mo.line(side, site + (0, 0, 0.12), R_side, 30)
     plan = POUR_PLAN[spec.plan, spec.necked]
-    site, R_site = world.site_pose(side)
-    c_pos, c_R = world.pose(spec.body)
-    p_rel, R_rel = R_site.T @ (c_pos - site), R_site.T @ c_R  # container in the site frame
-    bowl, _ = world.pose(spec.bowl_body)
-    rim = bowl[2] + world.body(spec.bowl_body).half_height
-    a, c = pour_frame(world, side, bowl[:2])
-    R_pour = grip_rotation(a, -np.cross(UP, a))  # fingers horizontal, site y down (like R_side)
-    up = R_pour @ R_rel @ UP
-    s = 1.0 if (R_pour @ _rot_z(0.1) @ R_rel @ UP - up) @ c > 0 else -1.0  # roll that tips the top to c
-    shape = spec.cup(world)
-    ring = _rim(p_rel, R_rel, shape.height, pour_cavity(shape)[0])
-
-    def lip(tilt: float) -> np.ndarray:  # the rim's lowest point at a tilt, from the grip site (world)
-        pts = ring @ (R_pour @ _rot_z(s * tilt)).T
-        return pts[int(np.argmin(pts[:, 2]))]
-
-    aim = lip(min(AIM_TILT_NECK if spec.necked else AIM_TILT, plan.max_tilt))
-    low = min(lip(t)[2] for t in np.linspace(0.0, plan.max_tilt, 12))
-    below = site[2] - (c_pos[2] - world.body(spec.body).half_height)  # grip site above the bottom
-    z = max(rim + LIP_CLEARANCE - low, rim + BOTTOM_CLEARANCE + below)
-    short = AIM_SHORT_NECK if spec.necked else AIM_SHORT
-    target = bowl[:2] - short * c[:2]  # where the lip should be when the particles start to flow
-    pour = np.array([target[0] - aim[0], target[1] - aim[1], z])
+    pour, R_pour, s, c = _pour_pose(world, spec, side, plan)
     yield from mo.line(side, pour, R_pour, 50)
     world.release_particles()  # the contact physics again, to settle for the hold and flow at the tilt
     yield from mo.hold(5)
