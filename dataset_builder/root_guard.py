@@ -30,15 +30,12 @@ def _lock_path(root: Path) -> Path:
     return root.with_name(root.name + ".lock")
 
 
-def check_root(cfg: RecordConfig) -> dict | None:
-    """Checks that `cfg` may record into its root; returns the provenance of the dataset there, if any.
+def check_path(root: Path) -> None:
+    """Checks that a recorder can make `root` (and its lock file beside it): no file in the way, writable.
 
     Raises:
-        RecordError: The root (or a folder above it) is a file, cannot be written, or is a non-empty
-            folder that is not a robodesc dataset.
-        RecordMismatchError: The root holds a dataset of other settings, physics or camera codec.
+        RecordError: The root (or a folder above it) is a file, or cannot be written.
     """
-    root = cfg.dataset_root()
     if root.exists() and not root.is_dir():
         raise RecordError(f"--root {root} is a file, not a folder; choose a new or empty folder")
     existing = next(p for p in (root, *root.parents) if p.exists())
@@ -46,7 +43,18 @@ def check_root(cfg: RecordConfig) -> dict | None:
         raise RecordError(f"--root {root}: {existing} is a file, not a folder")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise RecordError(f"--root {root}: {existing} is not writable")
-    if root != existing or not any(root.iterdir()):
+
+
+def check_root(cfg: RecordConfig) -> dict | None:
+    """Checks that `cfg` may record into its root; returns the provenance of the dataset there, if any.
+
+    Raises:
+        RecordError: See `check_path`; or the root is a non-empty folder that is not a robodesc dataset.
+        RecordMismatchError: The root holds a dataset of other settings, physics or camera codec.
+    """
+    root = cfg.dataset_root()
+    check_path(root)
+    if not root.is_dir() or not any(root.iterdir()):
         return None  # a new or empty folder
     if not (root / "meta" / F.PROVENANCE_FILE).is_file() or not (root / "meta" / "info.json").is_file():
         raise RecordError(
@@ -89,17 +97,26 @@ def root_lock(root: Path, wait: bool = False) -> Iterator[None]:
 
 @contextlib.contextmanager
 def claim_root(cfg: RecordConfig, wait: bool = False) -> Iterator[dict | None]:
-    """Checks the root (`check_root`), then holds its lock; yields the provenance of a dataset there.
+    """Holds the lock of the root, checked (`check_root`); yields the provenance of a dataset there.
 
-    The check runs before the lock file is made (a bad root leaves nothing behind) and again under the
-    lock (another recorder may have written the root in between).
+    The path is checked before the lock file is made (a file in the way leaves nothing behind); what the
+    root holds is checked under the lock, where no other recorder is writing it (a shard's orphaned writer
+    may be finishing its episode while this one waits).
 
     Raises:
         RecordError: See `check_root` and `root_lock`.
     """
-    check_root(cfg)
-    with root_lock(cfg.dataset_root(), wait=wait):
-        yield check_root(cfg)
+    root = cfg.dataset_root()
+    check_path(root)
+    made = not _lock_path(root).exists()
+    with root_lock(root, wait=wait):
+        try:
+            prov = check_root(cfg)
+        except RecordError:
+            if made:  # refused at once: leave no lock file beside the user's folder
+                _lock_path(root).unlink(missing_ok=True)
+            raise
+        yield prov
 
 
 def check_sharded(cfg: RecordConfig, prov: dict | None, shard_configs: list[RecordConfig]) -> bool:

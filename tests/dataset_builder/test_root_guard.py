@@ -68,7 +68,7 @@ def test_a_folder_that_is_not_a_dataset_is_refused(tmp_path, capsys, no_work, wo
     (root / "precious.txt").write_text("keep me")
     _refused(capsys, ["--root", str(root), "--workers", workers], str(root), "not a robodesc dataset")
     assert [p.name for p in root.iterdir()] == ["precious.txt"]
-    assert not (tmp_path / "mine.shards").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # no shards, no lock file
 
 
 @pytest.mark.parametrize("workers", ["1", "2"])
@@ -230,3 +230,37 @@ def test_datatroves_logs_go_to_the_shards_log_folder_not_the_terminal(tmp_path):
         assert banner not in proc.stderr, proc.stderr
     logs = (tmp_path / "ds.shards" / "logs" / "recorder.log").read_text()
     assert "PIPELINE" in logs and "Launching pipeline" in logs
+
+
+_HALF_WRITTEN = """
+import json, sys, time
+from pathlib import Path
+from dataset_builder import features as F
+from dataset_builder.provenance import write_provenance
+from dataset_builder.record import RecordConfig
+from dataset_builder.root_guard import root_lock
+root = Path(sys.argv[1])
+with root_lock(root):
+    (root / "meta").mkdir(parents=True)
+    info = {"features": {F.OBS_IMAGE: {"dtype": "video", "info": {"video.codec": "h264"}}}}
+    (root / "meta" / "info.json").write_text(json.dumps(info))  # created, provenance not yet written
+    print("held", flush=True)
+    time.sleep(3)
+    write_provenance(root, RecordConfig(tasks="pick", episodes=2, fps=10, camera_size=32), 0, 0)
+"""
+
+
+def test_a_waiting_recorder_reads_the_root_only_once_it_holds_the_lock(tmp_path):
+    """A shard's new writer waits for its orphaned one: what the root holds is judged under the lock,
+    never half-written (a half-written shard judged unreadable would be moved aside under its writer)."""
+    from dataset_builder.root_guard import claim_root
+
+    root = tmp_path / "ds"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", _HALF_WRITTEN, str(root)], stdout=subprocess.PIPE, text=True
+    )
+    assert holder.stdout.readline().strip() == "held"
+    cfg = RecordConfig(tasks="pick", episodes=2, fps=10, camera_size=32, root=str(root))
+    with claim_root(cfg, wait=True) as prov:
+        assert prov is not None and prov["next_slot"] == 0
+    assert holder.wait() == 0
