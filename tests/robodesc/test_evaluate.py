@@ -41,10 +41,13 @@ def test_results_json_has_tag_and_caption_metrics(evaluated):
     for key in METRIC_KEYS:
         assert isinstance(on_disk[key], float) and on_disk[key] >= 0.0
     assert on_disk["n_episodes"] == 2 and on_disk["beam_size"] == 5
-    # The trained default has tag heads (classes from the training tags); their own accuracy is reported.
+    # The trained default has role heads; their own answers' accuracy per tag key is reported.
     model, _ = load_checkpoint(results["checkpoint"])
-    assert on_disk["tag_head"] is not None and set(on_disk["tag_head"]) <= set(model.config.tag_classes)
-    assert {"action", "agent"} <= set(on_disk["tag_head"])
+    assert model.config.grounded and on_disk["decoding"] == {"open_slots": True}
+    assert on_disk["tag_head"] is not None and set(on_disk["tag_head"]) <= {"action", "agent", "agent1",
+                                                                            "agent2", "color", "object",
+                                                                            "direction"}  # fmt: skip
+    assert "action" in on_disk["tag_head"]
     assert all(0.0 <= v <= 100.0 for v in on_disk["tag_head"].values())
 
 
@@ -144,44 +147,16 @@ def test_cli_flags_and_bad_dataset(trained_checkpoint, recorded, tmp_path, caplo
     )
     plain = json.loads((out / "results.json").read_text())
     assert rc == 0 and plain["strategy"] == "greedy"
-    # the tiny training set (2 episodes per task) gives the trace probes nothing to fit: they answer nowhere
-    assert plain["trace_probe"] == {}
-    rc = main(  # the ablation without the trace probes
-        [
-            f"--checkpoint={trained_checkpoint}",
-            f"--dataset.root={recorded.test}",
-            f"--output_dir={out / 'no_probe'}",
-            "--caption_metrics=false",
-            "--figures=false",
-            "--strategy=greedy",
-            "--trace_probe=false",
-            "--progress=false",
-        ]
-    )
-    assert rc == 0 and json.loads((out / "no_probe" / "results.json").read_text())["trace_probe"] is None
-    rc = main(  # the tag heads decide the quantity words
-        [
-            f"--checkpoint={trained_checkpoint}",
-            f"--dataset.root={recorded.test}",
-            f"--output_dir={out / 'heads'}",
-            "--caption_metrics=false",
-            "--figures=false",
-            "--heads_decide=[quantity]",
-            "--progress=false",
-        ]
-    )
-    heads = json.loads((out / "heads" / "results.json").read_text())
-    assert rc == 0 and heads["heads_decide"] == ["quantity"]
-    rc = main(
-        [f"--checkpoint={trained_checkpoint}", f"--dataset.root={recorded.test}", "--heads_decide=[agent]"]
-    )
-    assert rc == 2 and "heads_decide" in caplog.text
+    assert plain["decoding"] == {"open_slots": True} and plain["off"] == []
+    rc = main([f"--checkpoint={trained_checkpoint}", f"--dataset.root={recorded.test}", "--off=[heads]"])
+    assert rc == 2 and "no decoding option ['heads']" in caplog.text
     rc = main(
         [f"--checkpoint={trained_checkpoint}", f"--dataset.root={tmp_path / 'nowhere'}", "--progress=false"]
     )
     assert rc == 2 and "nowhere" in caplog.text
 
 
+@pytest.mark.slow  # a training loop
 def test_control_only_model_has_no_attention_figure(tiny_config, tiny_model, recorded, tmp_path):
     from robodesc.train import train
 

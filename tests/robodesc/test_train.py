@@ -30,6 +30,7 @@ def _assert_same_tensors(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor])
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=lambda m, k=k: f"{k}: {m}")
 
 
+@pytest.mark.slow  # a training loop
 def test_train_writes_loadable_checkpoints(tiny_config, tiny_model, tmp_path):
     result = train(tiny_config(tmp_path / "run"))
     assert result.step == 4 and math.isfinite(result.train_loss)
@@ -55,14 +56,21 @@ def test_train_writes_loadable_checkpoints(tiny_config, tiny_model, tmp_path):
     traces = torch.stack(
         [resample_joints(index.joints(i), model.config.n_joint_steps) for i in range(len(index))]
     )
-    norm = model.model.joint_encoder.norm
-    torch.testing.assert_close(norm.mean, traces.mean(0))
+    norm = model.model.joint_encoder.norm  # joints first, then the grounded model's Cartesian part
+    torch.testing.assert_close(norm.mean[:, :14], traces.mean(0))
+    # The event geometry's statistics too; the role heads' classes are the schema's, not the data's.
+    from robodesc.data.grounding import Grounding
+
+    geometry = Grounding.load(index, progress=False).geometry
+    torch.testing.assert_close(model.model.roles.geometry_mean, geometry.mean(0))
+    assert model.model.roles.heads["held_object"].out_features == 7  # 5 objects + 2 lids, for every task
 
 
 @pytest.mark.parametrize(
     ("modality", "backbone"),
     [("control", "efficientnet_lite0"), ("image", "efficientnet_lite0"), ("both", "cnn")],
 )
+@pytest.mark.slow  # a training loop
 def test_every_modality_trains(tiny_config, tiny_model, tmp_path, modality, backbone):
     model = tiny_model(modality=modality, backbone=backbone)
     result = train(tiny_config(tmp_path / "run", model=model, steps=2, eval_every=0))
@@ -71,25 +79,7 @@ def test_every_modality_trains(tiny_config, tiny_model, tmp_path, modality, back
     assert math.isfinite(result.train_loss)
 
 
-def test_train_fits_the_per_task_joint_statistics(tiny_config, tiny_model, recorded, tmp_path):
-    from robodesc.data.episodes import EpisodeIndex
-
-    result = train(
-        tiny_config(tmp_path / "run", model=tiny_model(tag_task_probe=True), steps=1, eval_every=0)
-    )
-    model = CaptionerModel.from_pretrained(result.checkpoint)
-    head, norm = model.model.tag_head, model.model.joint_encoder.norm
-    actions = model.config.tag_classes["action"]
-    tags = [json.loads(t) for t in EpisodeIndex.load(DatasetConfig(root=str(recorded.train))).tags]
-    counts = torch.tensor([sum(t["action"] == a for t in tags) for a in actions], dtype=torch.float32)
-    assert len(actions) >= 2 and bool((counts >= 2).all())
-    assert model.config.tag_tasks["action"] == actions  # which actions have which keys: kept for decoding
-    # every task has its own statistics, and their episode-weighted mean is the all-task one
-    assert not torch.allclose(head.task_norm.mean[0], head.task_norm.mean[1])
-    weighted = (counts[:, None, None] * head.task_norm.mean).sum(0) / counts.sum()
-    torch.testing.assert_close(weighted, norm.mean, atol=1e-5, rtol=1e-5)
-
-
+@pytest.mark.slow  # a training loop
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_config, tmp_path):
     # 20 samples / batch 4 = 5 steps per epoch: the resumed half crosses an epoch boundary.
     straight = train(tiny_config(tmp_path / "a", steps=8, save_every=4, eval_every=4))
@@ -114,6 +104,7 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_config, tmp_
     _assert_same_tensors(_weights(full.checkpoint), _weights(extended.checkpoint))
 
 
+@pytest.mark.slow  # a training loop
 def test_resume_is_refused_when_it_cannot_match(tiny_config, tiny_model, recorded, tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         train(tiny_config(tmp_path / "fresh", resume=True))
@@ -128,27 +119,29 @@ def test_resume_is_refused_when_it_cannot_match(tiny_config, tiny_model, recorde
         train(tiny_config(tmp_path / "run", steps=4, model=wider, resume=True))
 
 
-def test_bad_dataset_is_named(tiny_config, tmp_path):
+def test_bad_dataset_is_named(tmp_path):
     from robodesc.data import DatasetFormatError
 
+    cfg = TrainConfig(dataset=DatasetConfig(root=str(tmp_path / "nowhere")), output_dir=str(tmp_path / "run"))
     with pytest.raises(DatasetFormatError, match="nowhere"):
-        train(tiny_config(tmp_path / "run", dataset=DatasetConfig(root=str(tmp_path / "nowhere"))))
+        train(cfg)
 
 
-def test_config_checks_name_the_field(recorded):
-    data = DatasetConfig(root=str(recorded.train))
+def test_config_checks_name_the_field(tmp_path):
+    data = DatasetConfig(root=str(tmp_path))
     for field, value in (("batch_size", 0), ("lr_schedule", "linear"), ("val_fraction", 1.5), ("steps", 0)):
         with pytest.raises(ValueError, match=field):
             TrainConfig(dataset=data, **{field: value})
 
 
-def test_lr_schedule(recorded):
-    cfg = TrainConfig(dataset=DatasetConfig(root=str(recorded.train)), lr=1e-3, min_lr=1e-5, warmup_steps=10)
+def test_lr_schedule(tmp_path):
+    cfg = TrainConfig(dataset=DatasetConfig(root=str(tmp_path)), lr=1e-3, min_lr=1e-5, warmup_steps=10)
     assert get_lr(0, cfg, 100) == pytest.approx(1e-4) and get_lr(9, cfg, 100) == pytest.approx(1e-3)
     assert get_lr(10, cfg, 100) == pytest.approx(1e-3) and get_lr(100, cfg, 100) == pytest.approx(1e-5)
     assert 1e-5 < get_lr(55, cfg, 100) < 1e-3
 
 
+@pytest.mark.slow  # a training loop
 def test_cli_flags(recorded, tmp_path):
     out = tmp_path / "cli"
     rc = main(
@@ -207,7 +200,10 @@ def test_accelerate_launch_two_cpu_processes(recorded, tmp_path):
         "--save_every=3",
         "--progress=false",
     ]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    # the processes import the code under test, wherever the installed package points
+    repo = Path(__file__).resolve().parents[2]
+    path = os.pathsep.join(filter(None, [str(repo), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": path}
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-4000:]
     ckpt = out / "checkpoints" / "000003"
