@@ -17,7 +17,7 @@ from pathlib import Path
 
 from cards.language_summary import EXAMPLE, draw_vqa_example, language_rows, style_counts
 from dataset_builder import features as F
-from dataset_builder.record import integrator_of
+from dataset_builder.provenance import integrator_of
 
 LICENSE = "apache-2.0"
 

@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
+from dataset_builder.cli import cli_main
 from robodesc.constants import (
     BATCH_GEOMETRY,
     BATCH_HELD,
@@ -272,13 +273,14 @@ def describe_steps(cfg: DescribeConfig) -> str:
     return "\n".join([index.tasks[i], "", *(f"{t:7.2f} s  {text}" for t, text in rows)]) + "\n"
 
 
+@cli_main(CheckpointError, ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.describe --help``): prints the sentence and confidences."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    cfg = draccus.parse(DescribeConfig, args=argv)
+    cfg = draccus.parse(DescribeConfig, args=argv)  # bad flags: one line from cli_main
     try:
         text = describe_steps(cfg) if cfg.steps else describe(cfg).format()
-    except (CheckpointError, ValueError, FileNotFoundError) as e:
+    except (CheckpointError, ValueError, OSError) as e:
         logger.error("%s", e)
         return 2
     sys.stdout.write(text)

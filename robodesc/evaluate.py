@@ -29,6 +29,7 @@ from pathlib import Path
 import draccus
 import torch
 
+from dataset_builder.cli import cli_main
 from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE
 from robodesc.data import CaptionDataset, DataNeeds, DatasetConfig, EpisodeIndex
 from robodesc.data.episodes import JointSampling
@@ -276,6 +277,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     return results
 
 
+@cli_main(CheckpointError, ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.evaluate --help``)."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

@@ -46,6 +46,7 @@ from pathlib import Path
 import draccus
 from draccus.utils import ParsingError
 
+from dataset_builder.cli import cli_main
 from robodesc.data import DatasetConfig, EpisodeIndex
 from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS
 from robodesc.models import ModelConfig
@@ -350,6 +351,7 @@ COMMANDS = {
 }
 
 
+@cli_main(ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point: ``python -m robodesc.study {comparison,generalization,readme} --help``."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

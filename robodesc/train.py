@@ -45,6 +45,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from dataset_builder.cli import cli_main
 from robodesc.checkpoints import (
     check_resumable,
     checkpoint_dir,
@@ -325,6 +326,7 @@ def log_step(step: int, total: int, loss: float, metrics: dict[str, float], rate
     )
 
 
+@cli_main(ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.train --help``)."""
     main_process = int(os.environ.get("RANK", "0")) == 0  # other processes of `accelerate launch` log less
