@@ -32,7 +32,7 @@ import torch
 from dataset_builder.cli import cli_main
 from robodesc.constants import CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE
 from robodesc.data import CaptionDataset, DataNeeds, DatasetConfig, EpisodeIndex
-from robodesc.data.episodes import JointSampling
+from robodesc.data.episodes import JointSampling, parse_pairs
 from robodesc.data.vocab import tokenize
 from robodesc.evaluate_report import draw_figures, markdown_tables, write_predictions
 from robodesc.metrics import TAG_METRIC_KEYS, compute_tag_metrics, per_task_metrics, predicted_tag_accuracy
@@ -87,6 +87,8 @@ class EvalConfig:
     batch_size: int = 64
     # Only the first N episodes (default: all)
     max_episodes: int | None = None
+    # Only the episodes of these (task, held object) pairs, e.g. [exchange:bottle] (default: all)
+    pairs: list[str] = field(default_factory=list)
     # Compute BLEU-1..4, METEOR, ROUGE-L, CIDEr-D (Java)
     caption_metrics: bool = True
     # Draw the PNG figures
@@ -119,6 +121,7 @@ class EvalConfig:
             raise ValueError(f"`n_examples` must be >= 0. Got {self.n_examples!r}.")
         if self.device not in ("cpu", "cuda"):
             raise ValueError(f"`device` must be 'cpu' or 'cuda'. Got {self.device!r}.")
+        parse_pairs(self.pairs, "pairs")
 
 
 # ------------------------------------------------------------------------------------------- loading
@@ -188,10 +191,17 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[RobodescMode
 
 
 def eval_dataset(
-    model: RobodescModel, train_config: dict, dataset: DatasetConfig, max_episodes: int | None, progress: bool
+    model: RobodescModel,
+    train_config: dict,
+    dataset: DatasetConfig,
+    max_episodes: int | None,
+    progress: bool,
+    pairs: list[str] = (),
 ) -> CaptionDataset:
-    """One item per episode of ``dataset``, prepared as the model was trained (joint sampling, caches)."""
+    """One item per episode of ``dataset`` (of ``pairs`` only), prepared as the model was trained."""
     index = EpisodeIndex.load(dataset)
+    if pairs:
+        index = index.with_pairs(parse_pairs(list(pairs), "pairs"), keep=True)
     if max_episodes is not None and len(index) > max_episodes:
         index = index.with_episodes(index.episode_ids[:max_episodes])
     sampling = JointSampling(train_config.get("joint_sampling", JointSampling.RESAMPLE))
@@ -237,7 +247,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     torch.set_num_threads(cfg.num_threads)
     model, train_config = load_checkpoint(cfg.checkpoint, cfg.device)
     off = sorted(model.check_off(cfg.off))
-    dataset = eval_dataset(model, train_config, cfg.dataset, cfg.max_episodes, cfg.progress)
+    dataset = eval_dataset(model, train_config, cfg.dataset, cfg.max_episodes, cfg.progress, cfg.pairs)
     check_no_leakage(resolve_checkpoint(cfg.checkpoint), dataset.index)
     predictions = predict(model, dataset, cfg.strategy, cfg.batch_size, cfg.beam_size, cfg.progress, off)
     tags = [dataset.index.tags[i] for i, _ in dataset.samples]

@@ -65,6 +65,7 @@ from robodesc.data import (
     collate,
     to_device,
 )
+from robodesc.data.episodes import parse_pairs
 from robodesc.metrics import compute_tag_metrics
 from robodesc.models import RobodescModel, make_model
 from robodesc.predict import predict
@@ -134,6 +135,10 @@ def split_indices(cfg: TrainConfig) -> tuple[EpisodeIndex, EpisodeIndex | None]:
     """
     train_index = EpisodeIndex.load(cfg.dataset)
     check_trainable(train_index)
+    if cfg.hold_out:
+        before = len(train_index)
+        train_index = train_index.with_pairs(parse_pairs(cfg.hold_out, "hold_out"), keep=False)
+        logger.info("Holding out %s: %d of %d training episodes left", cfg.hold_out, len(train_index), before)
     if cfg.val_dataset is not None:
         val_index = EpisodeIndex.load(cfg.val_dataset)
         shared = overlap(training_data(train_index), val_index.seeds)

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from robodesc.data import CaptionChoice, DatasetConfig, JointSampling
+from robodesc.data.episodes import parse_pairs
 from robodesc.models import ModelConfig
 from robodesc.models.captioner import CaptionerConfig
 
@@ -37,6 +38,9 @@ class TrainConfig:
         seed: Seed of initialisation, data order and dropout.
         eval_every: Validate every this many steps (and at the end); 0 disables.
         val_max_episodes: At most this many validation episodes per validation (None: all).
+        hold_out: (task, held object) pairs whose training episodes are left out ("exchange:bottle"): a
+            validation condition of its own for names never seen with a task (score the model on the
+            validation split's episodes of those pairs, ``robodesc.evaluate --pairs``).
         val_batch_size: Episodes per batch during validation.
         save_every: Checkpoint every this many steps (and at the end).
         log_every: Log training metrics every this many steps.
@@ -87,6 +91,8 @@ class TrainConfig:
     eval_every: int = 500
     # Validation episodes per validation (None = all)
     val_max_episodes: int | None = 500
+    # (task, held object) pairs left out of training, e.g. [exchange:bottle] (a validation condition)
+    hold_out: list[str] = field(default_factory=list)
     # Validation batch size (episodes)
     val_batch_size: int = 64
     # Checkpoint interval in steps
@@ -132,6 +138,7 @@ class TrainConfig:
             )
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"`device` must be 'auto', 'cpu' or 'cuda'. Got {self.device!r}.")
+        parse_pairs(self.hold_out, "hold_out")
 
 
 @dataclass

@@ -235,6 +235,29 @@ class EpisodeIndex:
         """The same dataset with another episode selection (None: all), without reopening it."""
         return EpisodeIndex(replace(self.config, episodes=episodes), self._ds)
 
+    def held_pairs(self) -> list[tuple[str, str]]:
+        """(task, held object) of every position (``dataset_builder.language.roles``: the object held)."""
+        from dataset_builder.language.roles import Role, roles_of
+
+        return [(t["task"], roles_of(t)[Role.HELD_OBJECT]) for t in map(json.loads, self.tags)]
+
+    def with_pairs(self, pairs: list[tuple[str, str]], keep: bool) -> EpisodeIndex:
+        """The episodes whose (task, held object) is in ``pairs`` (``keep``) or is not (not ``keep``).
+
+        Raises:
+            DatasetFormatError: No episode is left.
+        """
+        wanted = set(pairs)
+        ids = [
+            e for e, pair in zip(self.episode_ids, self.held_pairs(), strict=True) if (pair in wanted) == keep
+        ]
+        if not ids:
+            raise DatasetFormatError(
+                f"Dataset {self.config.name} has no episode {'with' if keep else 'without'} the pairs "
+                f"{pairs}."
+            )
+        return self.with_episodes(ids)
+
     @property
     def meta_dir(self) -> Path:
         """The dataset's ``meta`` folder (its content fingerprints the feature cache)."""
@@ -336,3 +359,24 @@ def _to_uint8(image: Tensor) -> Tensor:
     if image.dtype == torch.uint8:
         return image
     return (image.float().clamp(0, 1) * 255).round().to(torch.uint8)
+
+
+def parse_pairs(pairs: list[str], name: str) -> list[tuple[str, str]]:
+    """``["exchange:bottle", ...]`` as (task, held object) pairs, checked against the schema.
+
+    Raises:
+        ValueError: Naming ``name`` and the bad pair.
+    """
+    from dataset_builder.language.roles import Role, admissible
+
+    out = []
+    for text in pairs:
+        task, _, obj = text.partition(":")
+        try:
+            ok = obj in admissible(task, Role.HELD_OBJECT)
+        except ValueError:
+            ok = False
+        if not ok:
+            raise ValueError(f"`{name}` takes task:object pairs such as exchange:bottle. Got {text!r}.")
+        out.append((task, obj))
+    return out

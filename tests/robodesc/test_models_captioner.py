@@ -544,3 +544,26 @@ def test_relighting_changes_training_crops_only():
     lit, relit = (model.model.role_logits(batch, memory) for _ in range(2))
     assert not torch.allclose(lit["held_color"], relit["held_color"])
     assert torch.allclose(lit["agent"], relit["agent"])  # the trace roles see no crop
+
+
+def test_nothing_forbids_a_held_object_never_seen_with_the_task():
+    # No class, mask or word ties (exchange, glass) to what training held together: the held-object head
+    # is shared by every task, its values are the schema's, and its words fill the sentence's open slot.
+    from dataset_builder.language import parse
+    from dataset_builder.language.roles import role_values
+
+    vocab = Vocabulary.build(["the <agent1> robot handed the <color> <object> to the <agent2> robot"])
+    config = small_config(grounded=True, vocab_size=len(vocab), dropout=0.0)
+    model = CaptionerModel(config, vocab).eval()
+    heads = model.model.roles.heads
+    with torch.no_grad():
+        for role, value in (("action", "exchange"), ("held_object", "glass"), ("held_color", "orange")):
+            heads[role].bias.zero_()
+            heads[role].weight.zero_()
+            heads[role].bias[role_values(role).index(value)] = 10.0
+    batch = make_batch(config, B=1)
+    opened = "the <agent1> robot handed the <color> <object> to the <agent2> robot"
+    sentence = model.finish_sentences([opened], batch)[0]
+    tags = parse(sentence)
+    assert tags["action"] == "exchange" and tags["object"] == "glass" and tags["color"] == "orange", sentence
+    assert model.predict_tags(batch)[0]["object"] == "glass"

@@ -66,3 +66,31 @@ def test_training_refuses_validation_data_that_shares_its_seeds(recorded, tiny_c
 
     with pytest.raises(LeakageError, match="--split val"):
         train(tiny_config(tmp_path / "run", val_dataset=DatasetConfig(root=str(recorded.train))))
+
+
+def test_held_out_pairs_leave_training_and_are_all_an_evaluation_reads(recorded, tiny_config, tmp_path):
+    from robodesc.evaluate import EvalConfig, evaluate
+    from robodesc.train import train
+
+    index = EpisodeIndex.load(DatasetConfig(root=str(recorded.train)))
+    task, obj = index.held_pairs()[0]
+    pair = f"{task}:{obj}"
+    n_pair = index.held_pairs().count((task, obj))
+    result = train(tiny_config(tmp_path / "run", hold_out=[pair], eval_every=0, steps=2, save_every=2))
+    assert read_training_data(result.checkpoint)["n_episodes"] == len(index) - n_pair
+    test = EpisodeIndex.load(DatasetConfig(root=str(recorded.test)))
+    pairs = sorted(set(test.held_pairs()))
+    chosen = f"{pairs[0][0]}:{pairs[0][1]}"
+    cfg = EvalConfig(
+        checkpoint=str(result.checkpoint),
+        dataset=DatasetConfig(root=str(recorded.test)),
+        output_dir=str(tmp_path / "eval"),
+        pairs=[chosen],
+        caption_metrics=False,
+        figures=False,
+        progress=False,
+    )
+    results = evaluate(cfg)
+    assert results["n_episodes"] == test.held_pairs().count(pairs[0])
+    with pytest.raises(ValueError, match="task:object"):
+        EvalConfig(checkpoint="x", dataset=DatasetConfig(root="y"), pairs=["exchange:lid"])
