@@ -27,11 +27,11 @@ def _t(row) -> float:
     return float(row["timestamp"])
 
 
-def test_every_episode_has_every_style_and_lerobots_validator_passes(recorded):
+def test_every_episode_has_every_style_and_lerobots_validator_passes(pick_exchange_recording):
     from dataset_builder.language_check import check_lerobot, episode_rows
     from dataset_builder.validate import validate
 
-    _, root, _ = recorded
+    _, root, _ = pick_exchange_recording
     ds = _load(root)
     from lerobot.annotations.steerable_pipeline.validator import classify_vqa_answer
 
@@ -54,10 +54,10 @@ def test_every_episode_has_every_style_and_lerobots_validator_passes(recorded):
     assert report.ok, report.text()
 
 
-def test_active_at_a_frame_inside_step_k_returns_step_k(recorded):
+def test_active_at_a_frame_inside_step_k_returns_step_k(pick_exchange_recording):
     from lerobot.datasets.language_render import active_at
 
-    _, root, _ = recorded
+    _, root, _ = pick_exchange_recording
     ds = _load(root)
     for e in range(ds.meta.total_episodes):
         frames = _frames(ds, e)
@@ -73,13 +73,13 @@ def test_active_at_a_frame_inside_step_k_returns_step_k(recorded):
             assert active_at(t, persistent=rows, style="motion")["timestamp"] == steps[k]["timestamp"]
 
 
-def test_a_lerobot_recipe_renders_the_rows_per_frame(recorded):
+def test_a_lerobot_recipe_renders_the_rows_per_frame(pick_exchange_recording):
     from lerobot.configs.recipe import MessageTurn, TrainingRecipe
     from lerobot.datasets.language_render import active_at, render_sample
     from lerobot.lerobot_types import TransitionKey
     from lerobot.processor.render_messages_processor import RenderMessagesStep
 
-    _, root, _ = recorded
+    _, root, _ = pick_exchange_recording
     ds = _load(root)
     steer = TrainingRecipe(
         messages=[
@@ -117,11 +117,11 @@ def test_a_lerobot_recipe_renders_the_rows_per_frame(recorded):
     assert answered >= 5
 
 
-def test_a_recorded_episode_regenerates_its_rows_from_its_seed(recorded):
+def test_a_recorded_episode_regenerates_its_rows_from_its_seed(pick_exchange_recording):
     from dataset_builder.episode import WorldPool, run_episode
     from dataset_builder.language_rows import episode_language
 
-    cfg, root, _ = recorded
+    cfg, root, _ = pick_exchange_recording
     ds = _load(root)
     prov = json.loads((root / "meta" / F.PROVENANCE_FILE).read_text())
     lines = read_language(root)
@@ -164,8 +164,8 @@ def _vqa_answers(line, key):
     return [r for r in line["events"] if r["role"] == "assistant" and key in json.loads(r["content"])]
 
 
-def test_validate_names_bad_boxes_steps_and_vqa(recorded, tmp_path):
-    _, root, _ = recorded
+def test_validate_names_bad_boxes_steps_and_vqa(pick_exchange_recording, tmp_path):
+    _, root, _ = pick_exchange_recording
 
     def box_outside(line):
         row = _vqa_answers(line, "detections")[0]
@@ -194,13 +194,13 @@ def test_validate_names_bad_boxes_steps_and_vqa(recorded, tmp_path):
     assert "no recorded centre" in text
 
 
-def test_the_card_lists_the_styles_and_shows_a_frame_with_its_boxes(recorded):
+def test_the_card_lists_the_styles_and_shows_a_frame_with_its_boxes(pick_exchange_recording):
     import numpy as np
     from PIL import Image
 
     from cards.language_summary import EXAMPLE, SCALE, language_rows, style_counts
 
-    _, root, _ = recorded
+    _, root, _ = pick_exchange_recording
     text = (root / "README.md").read_text()
     counts = style_counts(language_rows(root))
     assert list(counts) == ["task_aug", "plan", "subtask", "memory", "motion", "vqa"]
@@ -214,12 +214,12 @@ def test_the_card_lists_the_styles_and_shows_a_frame_with_its_boxes(recorded):
     assert yellow.sum() > 100  # the boxes are drawn
 
 
-def test_a_dataset_recorded_without_step_language_still_validates(recorded, tmp_path):
-    """Paraphrases only (a dataset recorded before the steps): nothing else is asked of it."""
+def test_a_dataset_recorded_without_step_language_still_validates(pick_exchange_recording, tmp_path):
+    """Paraphrases only (a dataset pick_exchange_recording before the steps): nothing else is asked of it."""
     from dataset_builder.language_check import episode_rows
     from dataset_builder.validate import validate
 
-    _, root, _ = recorded
+    _, root, _ = pick_exchange_recording
     copy = tmp_path / "ds"
     shutil.copytree(root, copy)
     (copy / "meta" / SIDECAR).unlink()
