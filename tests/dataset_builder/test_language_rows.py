@@ -215,7 +215,7 @@ def test_the_card_lists_the_styles_and_shows_a_frame_with_its_boxes(pick_exchang
 
 
 def test_a_dataset_recorded_without_step_language_still_validates(pick_exchange_recording, tmp_path):
-    """Paraphrases only (a dataset pick_exchange_recording before the steps): nothing else is asked of it."""
+    """Paraphrases only (a dataset recorded before the steps): nothing else is asked of it."""
     from dataset_builder.language_check import episode_rows
     from dataset_builder.validate import validate
 
