@@ -212,9 +212,13 @@ def evaluate_on(
 
 
 def row_settings(cfg: ComparisonConfig) -> dict:
-    """The settings a row's results depend on (a finished row is reused only under the same ones)."""
+    """The settings a row's results depend on (a finished row is reused only under the same ones).
+
+    The list of seeds is not one of them (each seed's run records its own seed), so seeds run as separate
+    processes on one ``output_dir`` are gathered by a later run with all of them.
+    """
     settings = json.loads(json.dumps(draccus.encode(cfg)))
-    for name in ("rows", "rerun", "num_threads", "device", "progress", "output_dir"):
+    for name in ("rows", "rerun", "num_threads", "device", "progress", "output_dir", "seeds"):
         settings.pop(name, None)
     return settings
 

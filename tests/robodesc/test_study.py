@@ -189,6 +189,9 @@ def test_finished_seeds_are_reused_not_retrained(comparison, recorded):
     before = results.stat().st_mtime_ns
     assert main(_tiny(recorded, comparison, SEEDS, "--rows=[ours_control]")) == 0
     assert results.stat().st_mtime_ns == before
+    # Seeds run as separate processes are gathered: another seed list reuses seed 0 as it is.
+    assert main(_tiny(recorded, comparison, "--seeds=[0]", "--rows=[ours_control]")) == 0
+    assert results.stat().st_mtime_ns == before
     with pytest.raises(ValueError, match="Row ours_control seed 0 .* other settings \\(scale differ\\)"):
         run_comparison(
             draccus.parse(
