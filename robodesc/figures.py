@@ -3,7 +3,9 @@
 * ``attention_figure``: image attention over the regions for every generated word (thesis Fig. 4.2);
 * ``word_variance_figure``: per-word mean and variance of the token probability over the passes of the
   stochastic (MC-dropout) forward pass (Fig. 4.7);
-* ``caption_metric_bars``: BLEU-1..4, METEOR, ROUGE-L and CIDEr-D as bars (Fig. 4.4).
+* ``caption_metric_bars``: BLEU-1..4, METEOR, ROUGE-L and CIDEr-D as bars (Fig. 4.4);
+* ``error_heatmap``: the error (100 - accuracy, %) of every tag metric and task per evaluation set, where a
+  model falls and on what.
 """
 
 from __future__ import annotations
@@ -109,6 +111,35 @@ def caption_metric_bars(results: dict, path: str | Path) -> Path:
     ax_c.bar_label(bar_c, fmt="%.2f", fontsize=8)
     ax_c.set_ylim(0.0, max(10.0, results["cider"] * 1.1))
     fig.suptitle("Caption metrics", fontsize=10)
+    return _save(fig, path)
+
+
+def error_heatmap(rows: dict[str, dict[str, float | None]], path: str | Path, title: str) -> Path:
+    """One row per evaluation set, one column per metric or task; each cell the error 100 - accuracy (%).
+
+    Args:
+        rows: ``{set label: {column label: accuracy % or None}}``; every row must have the same columns.
+            None (a metric with no episode behind it) is drawn blank.
+        path: Output PNG.
+        title: Figure title.
+
+    Returns:
+        ``path``.
+    """
+    labels = list(rows)
+    columns = list(rows[labels[0]])
+    errors = np.array(
+        [[np.nan if rows[r][c] is None else 100.0 - rows[r][c] for c in columns] for r in labels]
+    )
+    fig, ax = plt.subplots(figsize=(1.0 + 0.75 * len(columns), 0.9 + 0.45 * len(labels)))
+    image = ax.imshow(np.ma.masked_invalid(errors), cmap="Reds", vmin=0.0, vmax=max(10.0, np.nanmax(errors)))
+    for (i, j), e in np.ndenumerate(errors):
+        if not np.isnan(e):
+            ax.text(j, i, f"{e:.1f}", ha="center", va="center", fontsize=7)
+    ax.set_xticks(range(len(columns)), columns, rotation=40, ha="right", fontsize=8)
+    ax.set_yticks(range(len(labels)), labels, fontsize=8)
+    fig.colorbar(image, ax=ax, fraction=0.03, label="error (%)")
+    ax.set_title(title, fontsize=9)
     return _save(fig, path)
 
 

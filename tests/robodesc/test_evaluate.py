@@ -173,3 +173,21 @@ def test_control_only_model_has_no_attention_figure(tiny_config, tiny_model, rec
     assert not any(k.startswith("attention_") for k in results["figures"])
     assert "word_variance" in results["figures"] and "bleu1" not in results
     assert "| captioner (control, H=32) |" in (tmp_path / "eval" / "results.md").read_text()
+
+
+def test_error_heatmap_draws_errors_and_blanks(tmp_path, monkeypatch):
+    from robodesc import figures
+
+    drawn = {}
+    real = figures.plt.Axes.imshow
+
+    def spy(ax, data, **kw):
+        drawn["data"] = data
+        return real(ax, data, **kw)
+
+    monkeypatch.setattr(figures.plt.Axes, "imshow", spy)
+    rows = {"Lighting (10)": {"All": 80.0, "Object": None}, "Motion (10)": {"All": 100.0, "Object": 95.0}}
+    path = figures.error_heatmap(rows, tmp_path / "e.png", "t")
+    assert path.stat().st_size > 1000
+    data = drawn["data"]
+    assert data[0, 0] == 20.0 and data.mask[0, 1] and data[1, 1] == 5.0  # error = 100 - accuracy

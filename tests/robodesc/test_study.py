@@ -232,6 +232,7 @@ def test_generalization_scores_every_seed_of_the_best_row(comparison, recorded, 
         assert table["sets"][key]["ours"]["all"] == pytest.approx(mean_sd([r["all"] for r in runs]))
     md = (tmp_path / "generalization.md").read_text()
     assert "| 2 | Lighting | 2 | " in md and "Cogent Action" not in md
+    assert (tmp_path / "generalization_errors.png").stat().st_size > 1000  # the error analysis figure
 
     (tmp_path / "comparison.json").write_text((comparison / "comparison.json").read_text())
     assert main(["readme", f"--output_dir={tmp_path}"]) == 0
