@@ -76,6 +76,8 @@ logger = logging.getLogger(__name__)
 
 # Written beside a row's train/ and eval/ folders: the settings it was run with.
 ROW_SETTINGS_FILE = "study_row.json"
+# Comparison settings a seed's results do not depend on (see `row_settings`)
+NOT_ROW_SETTINGS = ("rows", "rerun", "num_threads", "device", "progress", "output_dir", "seeds", "figures")
 
 __all__ = ["ComparisonConfig", "GeneralizationConfig", "GeneralizationSets", "StudyScale", "main"]
 
@@ -133,6 +135,7 @@ def run_seed(key: str, seed: int, cfg: ComparisonConfig, train_set: DatasetConfi
     settings = row_settings(cfg) | {"seed": seed}
     if done.is_file() and not cfg.rerun:
         saved = json.loads(settings_file.read_text(encoding="utf-8")) if settings_file.is_file() else {}
+        saved = {k: v for k, v in saved.items() if k not in NOT_ROW_SETTINGS}
         changed = sorted(k for k in settings.keys() | saved.keys() if settings.get(k) != saved.get(k))
         if changed:
             raise ValueError(
@@ -215,10 +218,10 @@ def row_settings(cfg: ComparisonConfig) -> dict:
     """The settings a row's results depend on (a finished row is reused only under the same ones).
 
     The list of seeds is not one of them (each seed's run records its own seed), so seeds run as separate
-    processes on one ``output_dir`` are gathered by a later run with all of them.
+    processes on one ``output_dir`` are gathered by a later run with all of them; nor are the figures.
     """
     settings = json.loads(json.dumps(draccus.encode(cfg)))
-    for name in ("rows", "rerun", "num_threads", "device", "progress", "output_dir", "seeds"):
+    for name in NOT_ROW_SETTINGS:
         settings.pop(name, None)
     return settings
 
