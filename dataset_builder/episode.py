@@ -14,13 +14,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dataset_builder.conditions import STANDARD, Perturbation, draw_perturbation
-from dataset_builder.language.schema import Task
+from dataset_builder.failure_reading import Trace, read_failure, watched_body
+from dataset_builder.faults import Fault
+from dataset_builder.language.schema import FailurePhase, Result, Task
 from dataset_builder.language.steps import Step, StepLog
 from dataset_builder.tasks import TASKS, Choices, EpisodeSpec
 from dataset_builder.world.camera import Poses
 from policies_free_scripts.common import PlanningError
 
 SETTLE_STEPS = 5  # objects settle on the table before the expert looks at them
+# An episode with a fault ends with the robots holding still this many control steps (recorded), so a
+# dropped object has come to rest when its state is read (`dataset_builder.failure_reading`).
+AFTER_FAULT = 10
 
 
 class WorldPool:
@@ -89,6 +94,9 @@ class Episode:
         step_states: (len(steps), 14) the state each step starts from.
         poses: The simulator's poses each recorded frame was rendered from (what grounded language renders).
         record_every: Control steps per recorded frame.
+        fault: The fault the expert was given (None: none).
+        failure: (phase, result) read from the simulator for a failed episode with a fault, where it
+            names one (`failure_reading.read_failure`); None for successes and unnamed failures.
     """
 
     task: Task
@@ -105,6 +113,13 @@ class Episode:
     step_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 14), np.float32))
     poses: list[Poses] = field(default_factory=list)
     record_every: int = 1
+    fault: Fault | None = None
+    failure: tuple[FailurePhase, Result] | None = None
+
+    @property
+    def usable(self) -> bool:
+        """Whether the episode can be recorded: a success, or a failure the simulator names."""
+        return self.success or self.failure is not None
 
     @property
     def seed(self) -> int:
@@ -133,6 +148,7 @@ def run_episode(
     record_every: int = 1,
     render: bool = True,
     condition: str = STANDARD,
+    fault: Fault | None = None,
 ) -> Episode:
     """Runs one seeded episode of `task` in `world` and records every `record_every`-th control step.
 
@@ -146,6 +162,9 @@ def run_episode(
         condition: Recording condition (`dataset_builder.conditions.CONDITIONS`); its perturbation is
             drawn from `default_rng([seed, 1])`. Object variation needs the variant's world: get it with
             `WorldPool.for_episode(task, seed, condition)`.
+        fault: A fault for the expert to make (`dataset_builder.faults`); the episode is then traced,
+            ends with `AFTER_FAULT` steps of holding still, and a failure is read from the simulator.
+            None: the episode exactly as without faults.
 
     Returns:
         The recorded `Episode` (failed ones included, flagged).
@@ -178,10 +197,16 @@ def run_episode(
     states, actions, frames, poses = [], [], [], []
     success, reason = False, ""
     log = StepLog()
+    trace = None if fault is None else Trace(watched_body(task, spec))
+    expert = impl.expert(world, spec, log, fault)
+    limit = impl.max_steps
+    if fault is not None:
+        expert, limit = _then_hold(expert, AFTER_FAULT), limit + AFTER_FAULT
+    planned = True
     try:
-        for t, action in enumerate(impl.expert(world, spec, log)):
+        for t, action in enumerate(expert):
             log.stamp(t, world.state)
-            if t >= impl.max_steps:
+            if t >= limit:
                 raise PlanningError(f"expert exceeded {impl.max_steps} steps")
             if t % record_every == 0:
                 states.append(world.state())
@@ -192,13 +217,21 @@ def run_episode(
                     frames.append(world.render())
                     t_render += time.perf_counter() - t1
             world.step(action)
+            if trace is not None:
+                trace.record(t, world)
         success, reason = impl.check_success(world, spec)
         if world.unstable:  # MuJoCo reset the state mid-episode: whatever the check saw, it is no episode
-            success, reason = False, "simulation unstable (NaN or huge joint acceleration)"
+            success, reason, planned = False, "simulation unstable (NaN or huge joint acceleration)", False
     except PlanningError as e:
-        reason = f"planning failed: {e}"
+        reason, planned = f"planning failed: {e}", False
+    failure = None
+    if trace is not None and planned and not success:
+        failure = read_failure(task, impl, world, spec, trace, log.marks)
     t_sim = time.perf_counter() - t0 - t_render
-    tags = impl.tags(world, spec) if success else {}
+    if success:
+        tags = impl.tags(world, spec)
+    else:
+        tags = impl.failure_tags(world, spec, *failure) if failure is not None else {}
     return Episode(
         task=task,
         spec=spec,
@@ -214,4 +247,15 @@ def run_episode(
         step_states=np.asarray(log.states, np.float32).reshape(-1, 14),
         poses=poses,
         record_every=record_every,
+        fault=fault,
+        failure=failure,
     )
+
+
+def _then_hold(actions, n: int):
+    """The expert's actions, then its last one `n` times more (the robots hold still)."""
+    last = None
+    for last in actions:
+        yield last
+    for _ in range(n if last is not None else 0):
+        yield last

@@ -51,28 +51,63 @@ class Motion:
     Args:
         world: The `World` the arms move in.
         steps: Where the expert's `begin` marks land (the episode runner's log); None: unmarked.
+        fault: A `dataset_builder.faults.Fault` the expert makes (None: none). The experts apply the
+            geometric ones themselves; the gripper timing ones (`open_at`, `open_until`) act here, on
+            every action.
     """
 
-    def __init__(self, world, steps: StepLog | None = None):
+    def __init__(self, world, steps: StepLog | None = None, fault=None):
         self.w = world
         self.steps = steps
+        self.fault = fault
         self.ik = {side: ArmIK(world, side) for side in Agent}
         self.q = {side: world.arm_q(side) for side in Agent}
         self.home = {side: self.q[side].copy() for side in Agent}
         self.g = dict.fromkeys(Agent, OPEN)
+        self._since: dict[tuple[StepKind, Agent], int] = {}  # actions since each step began (faults only)
+        self._open_at: tuple[Agent, StepKind, int] | None = None
+        self._open_until: tuple[Agent, StepKind, int] | None = None
+        self._opened = False
 
     def begin(self, kind: StepKind, side: Agent) -> None:
         """Marks that robot `side` starts step `kind` with the next action (`StepLog.begin`)."""
         if self.steps is not None:
             self.steps.begin(kind, side)
+        if self.fault is not None:
+            self._since[(kind, side)] = 0
+
+    def open_at(self, side: Agent, kind: StepKind, n: int) -> None:
+        """Fault: the gripper of `side` opens `n` actions into step `kind` and stays open."""
+        self._open_at = (side, kind, n)
+
+    def open_until(self, side: Agent, kind: StepKind, n: int) -> None:
+        """Fault: the gripper of `side` stays open until `n` actions into step `kind` (it closes late)."""
+        self._open_until = (side, kind, n)
 
     def action(self) -> np.ndarray:
-        """The current 14-d target."""
+        """The current 14-d target (with a gripper fault applied)."""
         a = np.empty(14, dtype=np.float32)
         for side, off in OFFSET.items():
             a[off : off + 6] = self.q[side]
             a[off + 6] = self.g[side]
+        if self.fault is not None:
+            self._apply_gripper_fault(a)
         return a
+
+    def _apply_gripper_fault(self, a: np.ndarray) -> None:
+        if self._open_at is not None:
+            side, kind, n = self._open_at
+            if self._since.get((kind, side), -1) >= n and not self._opened:
+                self._opened = True
+                self.w.release_particles()  # carried particles fall with the container (no-op otherwise)
+            if self._opened:
+                a[OFFSET[side] + 6] = OPEN
+        if self._open_until is not None:
+            side, kind, n = self._open_until
+            if self._since.get((kind, side), -1) < n:
+                a[OFFSET[side] + 6] = OPEN
+        for key in self._since:
+            self._since[key] += 1
 
     def solve(self, side: Agent, pos, R, best: bool = False, ignore=None) -> np.ndarray:
         """IK from the current target of `side`; raises PlanningError when unreachable."""
@@ -151,6 +186,26 @@ class Motion:
             q_prev = r.q
             out.append(r.q)
         return out
+
+
+def release_during(mo: Motion, side: Agent, kind: StepKind) -> None:
+    """Sets up a CARRY_RELEASE fault of `mo` (if it has one): `side` opens that many actions into `kind`."""
+    from dataset_builder.faults import FaultKind
+
+    if mo.fault is not None and mo.fault.kind is FaultKind.CARRY_RELEASE:
+        mo.open_at(side, kind, int(round(mo.fault.amount)))
+
+
+def faulty_grasp(fault, above: np.ndarray, grasp: np.ndarray) -> np.ndarray:
+    """Where a faulty top-down descent ends: off the object, or part of the way down."""
+    from dataset_builder.faults import FaultKind
+
+    if fault.kind is FaultKind.GRASP_OFFSET:
+        return grasp + fault.offset()
+    if fault.kind is FaultKind.EARLY_CLOSE:
+        return above + fault.amount * (grasp - above)
+    return grasp
+
 
 
 def _quat(R: np.ndarray) -> np.ndarray:

@@ -12,12 +12,14 @@ import numpy as np
 
 from dataset_builder.language.schema import Agent
 from dataset_builder.language.steps import StepKind
-from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion, grip_rotation
+from dataset_builder.faults import FaultKind
+from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion, grip_rotation, release_during
 from policies_free_scripts.pick import grasp_and_lift, grasp_height
 
 HANDOVER_BOTTOM = np.array([-0.04, 0.0, 1.17])  # object bottom at the handover (world frame)
 # An up-pointing UR5e gripper needs its site above z = 1.1 here, or the upper arm hits its pedestal.
 UP = np.array([0.0, 0.0, 1.0])
+MISSED = 0.08  # m: an object this far from where the expert expects it is not in its hand (faults only)
 RECEIVER_HEIGHT = (
     0.03  # receiver grip site above the bottom: the pads (site-27 mm..site+7 mm) hold the lowest 3 cm
 )
@@ -26,10 +28,18 @@ GIVER_DEPTH = (
 )
 
 
-def expert(world, spec, steps=None) -> Actions:
-    """Scripted Exchange for a `dataset_builder.tasks.exchange.ExchangeSpec`, marking its steps in `steps`."""
-    mo = Motion(world, steps)
+def expert(world, spec, steps=None, fault=None) -> Actions:
+    """Scripted Exchange for a `dataset_builder.tasks.exchange.ExchangeSpec`, marking its steps in `steps`.
+
+    `fault`: a `dataset_builder.faults.Fault` to make (None: none); with one, an object that is not in
+    the giver's hand leaves the arms on their planned path (the handover point) instead of re-planning
+    on where it lies.
+    """
+    mo = Motion(world, steps, fault)
     giver, receiver = spec.giver, spec.receiver
+    release_during(mo, giver, StepKind.CARRY)
+    if fault is not None and fault.kind is FaultKind.LATE_CLOSE:
+        mo.open_until(receiver, StepKind.HAND_OVER, int(round(fault.amount)))
     height, depth = grasp_height(spec.object.value, world.shapes)
     depth = GIVER_DEPTH
     pos0, R_obj = world.pose(spec.body)
@@ -50,6 +60,8 @@ def expert(world, spec, steps=None) -> Actions:
     yield from grasp_and_lift(mo, giver, spec.body, spec.object.value, lift=0.12, depth=depth)
     site, _ = world.site_pose(giver)
     offset = site - world.pose(spec.body)[0]  # the object may have settled in the fingers
+    if fault is not None and np.linalg.norm(offset) > MISSED:  # not in the hand: as if it were
+        offset = np.array([0.0, 0.0, height / 2 - depth])
     # arrive from above: the object's path never crosses the receiver's open fingers
     mo.begin(StepKind.CARRY, giver)
     yield from mo.to_pose(giver, handover + offset + (0, 0, 0.06), R_give, 45)
@@ -57,6 +69,8 @@ def expert(world, spec, steps=None) -> Actions:
     yield from mo.hold(8)
     # 3. receiver re-plans on the measured object pose and rises onto its lower part
     pos, _ = world.pose(spec.body)
+    if fault is not None and np.linalg.norm(pos - handover) > MISSED:  # dropped: reach for the point
+        pos = handover
     bottom = pos - (0, 0, height / 2)
     mo.begin(StepKind.TAKE, receiver)
     yield from mo.to_pose(receiver, bottom + (0, 0, RECEIVER_HEIGHT - 0.05), R_up, 15)

@@ -12,17 +12,24 @@ import numpy as np
 
 from dataset_builder.language.steps import StepKind
 from dataset_builder.world.scene import TABLE_TOP_Z
-from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion
+from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion, faulty_grasp, release_during
 
 KNOB_GRIP = 0.025  # grip site below the knob's top: pads on the knob's upper 3.2 cm, tips 8 mm above the disk
 LIFT = 0.12  # straight lift of the lid before the carry
+MISSED = 0.08  # m: a lid this far from where the expert expects it is not in its hand (faults only)
 RELEASE_GAP = 0.006  # the disk's bottom stops this far above the table when the fingers open
 
 
-def expert(world, spec, steps=None) -> Actions:
-    """Scripted Open for a `dataset_builder.tasks.open.OpenSpec`, marking its steps in `steps`."""
-    mo = Motion(world, steps)
+def expert(world, spec, steps=None, fault=None) -> Actions:
+    """Scripted Open for a `dataset_builder.tasks.open.OpenSpec`, marking its steps in `steps`.
+
+    `fault`: a `dataset_builder.faults.Fault` to make (None: none): the knob grasp off the knob, a
+    descent stopped part of the way down, or the gripper opening during the carry; with one, a lid that
+    is not in the hand leaves the carry on its planned path.
+    """
+    mo = Motion(world, steps, fault)
     side = spec.agent
+    release_during(mo, side, StepKind.CARRY)
     lid, _ = world.pose(spec.lid)
     half = world.body(spec.lid).half_height  # the knob's top is the lid's top
     knob_top = lid[2] + half
@@ -30,6 +37,8 @@ def expert(world, spec, steps=None) -> Actions:
     grasp = np.array([lid[0], lid[1], knob_top - KNOB_GRIP])
     mo.begin(StepKind.REACH, side)
     yield from mo.to_pose(side, grasp + (0, 0, 0.10), R, 40, best=True)
+    if fault is not None:
+        grasp = faulty_grasp(fault, grasp + (0, 0, 0.10), grasp)
     mo.begin(StepKind.LOWER, side)
     yield from mo.to_pose(side, grasp, R, 25)
     yield from mo.hold(8)  # the servos settle onto the knob before the fingers close
@@ -40,6 +49,8 @@ def expert(world, spec, steps=None) -> Actions:
     # the lid may have settled in the fingers: plan the carry on where it hangs now
     site, _ = world.site_pose(side)
     offset = site - world.pose(spec.lid)[0]
+    if fault is not None and np.linalg.norm(offset) > MISSED:  # not in the hand: as if it were
+        offset = np.array([0.0, 0.0, half - KNOB_GRIP])
     target = np.array([*spec.target_xy, 0.0])
     target[2] = TABLE_TOP_Z + half + RELEASE_GAP
     carry_z = site[2]

@@ -6,7 +6,7 @@ import numpy as np
 
 from dataset_builder.language.steps import StepKind
 from dataset_builder.world.objects import STANDARD_SHAPES, SceneShapes
-from policies_free_scripts.common import CLOSED, Actions, Motion
+from policies_free_scripts.common import CLOSED, Actions, Motion, faulty_grasp, release_during
 
 # How far below an object's top the grip site goes (bottle: below the neck, on the body).
 GRASP_DEPTH: dict[str, float] = {}  # the bottle is held by its neck like the rest: by the top 3 cm
@@ -31,7 +31,8 @@ def grasp_and_lift(
 
     `depth` (how far below the top the grip site goes) defaults to the kind's pick depth. The move above
     the object is the caller's reach step (marked by the caller); the descent, grasp and lift are marked
-    here.
+    here. A fault of `mo` (`dataset_builder.faults`) may put the descent off the object (GRASP_OFFSET)
+    or stop it part of the way down (EARLY_CLOSE).
     """
     pos, R_obj = mo.w.pose(name)
     yaw = float(np.arctan2(R_obj[1, 0], R_obj[0, 0]))
@@ -41,17 +42,24 @@ def grasp_and_lift(
     R = mo.top_down(yaw)
     above = np.array([pos[0], pos[1], top + 0.10])
     yield from mo.to_pose(side, above, R, 40)
+    grasp = np.array([pos[0], pos[1], top - depth])
+    if mo.fault is not None:
+        grasp = faulty_grasp(mo.fault, above, grasp)
     mo.begin(StepKind.LOWER, side)
-    yield from mo.to_pose(side, [pos[0], pos[1], top - depth], R, 25)
+    yield from mo.to_pose(side, grasp, R, 25)
     mo.begin(StepKind.GRASP, side)
     yield from mo.grip(side, CLOSED, 15)
     mo.begin(StepKind.LIFT, side)
-    yield from mo.to_pose(side, [pos[0], pos[1], top - depth + lift], R, 30)
+    yield from mo.to_pose(side, grasp + (0, 0, lift), R, 30)
 
 
-def expert(world, spec, steps=None) -> Actions:
-    """Scripted Pick for a `dataset_builder.tasks.pick.PickSpec`, marking its steps in `steps`."""
-    mo = Motion(world, steps)
+def expert(world, spec, steps=None, fault=None) -> Actions:
+    """Scripted Pick for a `dataset_builder.tasks.pick.PickSpec`, marking its steps in `steps`.
+
+    `fault`: a `dataset_builder.faults.Fault` to make (None: none).
+    """
+    mo = Motion(world, steps, fault)
+    release_during(mo, spec.agent, StepKind.LIFT)
     mo.begin(StepKind.REACH, spec.agent)
     yield from mo.hold(3)
     yield from grasp_and_lift(mo, spec.agent, spec.body, spec.object)

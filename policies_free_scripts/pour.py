@@ -21,13 +21,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dataset_builder.faults import FaultKind
 from dataset_builder.language.schema import Agent
 from dataset_builder.language.steps import StepKind
 from dataset_builder.world.ik import grip_rotation
 from dataset_builder.world.pour_objects import pour_cavity
-from policies_free_scripts.common import CLOSED, Actions, Motion, PlanningError
+from policies_free_scripts.common import CLOSED, Actions, Motion, PlanningError, release_during
 
 UP = np.array([0.0, 0.0, 1.0])
+MISSED = 0.08  # m: a container this far from the grip site is not in the hand (faults only)
 GRASP_HEIGHT = 0.06  # grip site above the container's bottom (on the solid lower body)
 # The grip site goes this far past the container's axis, along the approach: the axis then sits mid-pad
 # (the pads span ~27 mm behind the site to ~7 mm ahead of it; the palm face is 55 mm behind it). Grasped
@@ -98,8 +100,10 @@ def pour_frame(world, side: Agent, bowl_xy) -> tuple[np.ndarray, np.ndarray]:
     return a, c
 
 
-def _pour_pose(world, spec, side: Agent, plan: PourPlan):
+def _pour_pose(world, spec, side: Agent, plan: PourPlan, beside: float = 0.0):
     """Where the grip site goes to pour, planned on the container as it sits in the hand.
+
+    `beside` (a POUR_BESIDE fault) moves the aim that much further short of the bowl.
 
     Returns:
         (site position, site rotation, the roll's sign that tips the top towards the bowl, the direction
@@ -126,14 +130,21 @@ def _pour_pose(world, spec, side: Agent, plan: PourPlan):
     below = site[2] - (c_pos[2] - world.body(spec.body).half_height)  # grip site above the bottom
     z = max(rim + LIP_CLEARANCE - low, rim + BOTTOM_CLEARANCE + below)
     short = AIM_SHORT_NECK if spec.necked else AIM_SHORT
+    short = short + beside if beside else short
     target = bowl[:2] - short * c[:2]  # where the lip should be when the particles start to flow
     return np.array([target[0] - aim[0], target[1] - aim[1], z]), R_pour, s, c
 
 
-def expert(world, spec, steps=None) -> Actions:
-    """Scripted Pour for a `dataset_builder.tasks.pour.PourSpec`, marking its steps in `steps`."""
-    mo = Motion(world, steps)
+def expert(world, spec, steps=None, fault=None) -> Actions:
+    """Scripted Pour for a `dataset_builder.tasks.pour.PourSpec`, marking its steps in `steps`.
+
+    `fault`: a `dataset_builder.faults.Fault` to make (None: none): the side grasp off the container,
+    the gripper opening during the carry, a tilt that stops short (POUR_SHALLOW) or an aim beside the
+    bowl (POUR_BESIDE); with one, a container that is not in the hand after the lift ends the episode.
+    """
+    mo = Motion(world, steps, fault)
     side = spec.agent
+    release_during(mo, side, StepKind.CARRY)
     pos, _ = world.pose(spec.body)
     bottom = pos[2] - world.body(spec.body).half_height
     # Radial approach from the base. Fingers close horizontally with site y pointing down: wrist_3 then
@@ -146,6 +157,8 @@ def expert(world, spec, steps=None) -> Actions:
         a0 = _rot_z(spec.approach_yaw) @ a0
     R_side = grip_rotation(a0, -np.cross(UP, a0))
     grasp = np.array([pos[0], pos[1], bottom + GRASP_HEIGHT]) + GRASP_DEPTH * a0
+    if fault is not None:
+        grasp = grasp + fault.offset()
     # 1. side grasp of the solid lower body: pre-grasp 13 cm back and 5 cm up, 7 cm back, grasp
     mo.begin(StepKind.APPROACH_SIDE, side)
     yield from mo.hold(6)  # the particles settle in the cavity
@@ -163,7 +176,16 @@ def expert(world, spec, steps=None) -> Actions:
     mo.begin(StepKind.LIFT, side)
     yield from mo.line(side, site + (0, 0, 0.12), R_side, 30)
     plan = POUR_PLAN[spec.plan, spec.necked]
-    pour, R_pour, s, c = _pour_pose(world, spec, side, plan)
+    beside = 0.0
+    if fault is not None:
+        if np.linalg.norm(world.site_pose(side)[0] - world.pose(spec.body)[0]) > MISSED:
+            world.release_particles()
+            yield from mo.hold(20)  # nothing in the hand: nothing to pour
+            return
+        if fault.kind is FaultKind.POUR_SHALLOW:
+            plan = replace(plan, start=min(plan.start, fault.amount), max_tilt=fault.amount)
+        beside = fault.amount if fault.kind is FaultKind.POUR_BESIDE else 0.0
+    pour, R_pour, s, c = _pour_pose(world, spec, side, plan, beside)
     mo.begin(StepKind.CARRY, side)
     yield from mo.line(side, pour, R_pour, 50)
     world.release_particles()  # the contact physics again, to settle for the hold and flow at the tilt

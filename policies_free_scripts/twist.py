@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataset_builder.faults import FaultKind
 from dataset_builder.language.steps import StepKind
 from dataset_builder.world.ik import grip_rotation
 from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion
@@ -24,9 +25,19 @@ LID_BODY = "twist_jar_lid_main"  # the lid's body in the compiled model (robosui
 LID_GRIP_DEPTH = 0.004  # twister grip site below the lid centre (pads then cover the 2 cm lid)
 
 
-def expert(world, spec, steps=None) -> Actions:
-    """Scripted Twist for a `dataset_builder.tasks.twist.TwistSpec`, marking its steps in `steps`."""
-    mo = Motion(world, steps)
+def expert(world, spec, steps=None, fault=None) -> Actions:
+    """Scripted Twist for a `dataset_builder.tasks.twist.TwistSpec`, marking its steps in `steps`.
+
+    `fault`: a `dataset_builder.faults.Fault` to make (None: none): the lid grasp off the lid
+    (GRASP_OFFSET) or a turn of only part of the angle (TWIST_SHORT).
+    """
+    mo = Motion(world, steps, fault)
+    turn = TWIST_ANGLE
+    grasp_offset = np.zeros(3)
+    if fault is not None:
+        grasp_offset = fault.offset()
+        if fault.kind is FaultKind.TWIST_SHORT:
+            turn = TWIST_ANGLE * fault.amount
     holder, twister = spec.holder, spec.agent
     body = spec.body
     pos, _ = world.pose(body)
@@ -48,12 +59,12 @@ def expert(world, spec, steps=None) -> Actions:
     mo.begin(StepKind.REACH, twister)
     yield from mo.to_pose(twister, lid + (0, 0, 0.10), R_top, 40, best=True)
     mo.begin(StepKind.LOWER, twister)
-    yield from mo.to_pose(twister, lid - (0, 0, LID_GRIP_DEPTH), R_top, 25)
+    yield from mo.to_pose(twister, lid - (0, 0, LID_GRIP_DEPTH) + grasp_offset, R_top, 25)
     mo.begin(StepKind.GRASP, twister)
     yield from mo.grip(twister, CLOSED, 15)
     # 3. turn wrist_3 only (the tool axis is the lid's axis)
     q = mo.q[twister].copy()
-    q[5] += TWIST_ANGLE
+    q[5] += turn
     mo.begin(StepKind.TWIST, twister)
     yield from mo.move({twister: q}, TWIST_STEPS)
     yield from mo.hold(5)

@@ -45,6 +45,9 @@ class Tag(str, Enum):
     OBJECT2 = "object2"
     DIRECTION = "direction"
     QUANTITY = "quantity"
+    OUTCOME = "outcome"  # only on failures: a tag set without it is a success (FAILURE_TAGS)
+    FAILURE = "failure"
+    RESULT = "result"
 
 
 class Agent(str, Enum):
@@ -112,6 +115,36 @@ class Quantity(str, Enum):
     FULLY = "fully"
 
 
+class Outcome(str, Enum):
+    """How an episode ended. Successes carry no outcome tag (their tags are Table 4.1's alone)."""
+
+    SUCCESS = "success"
+    FAILED = "failed"
+
+
+class FailurePhase(str, Enum):
+    """Where a failed episode went wrong, read from the simulator (`dataset_builder.failure_reading`)."""
+
+    GRASP = "grasp"  # the object was never lifted (for Twist: the lid never held)
+    CARRY = "carry"  # it fell while carried
+    HANDOVER = "handover"  # Exchange: it fell between the two robots
+    RELEASE = "release"  # Open: let go where it could not stay
+    TWIST = "twist"  # Twist: the lid held but turned too little
+    POUR = "pour"  # Pour: the tilt went wrong (too little, beside the bowl, or the container fell)
+
+
+class Result(str, Enum):
+    """What happened to the object of a failed episode, measured at its end."""
+
+    IN_PLACE = "in place"
+    PUSHED = "pushed aside"
+    KNOCKED_OVER = "knocked over"
+    DROPPED = "dropped"
+    ON_PAN = "on the saucepan"
+    SPILLED = "spilled"
+    NOT_POURED = "not poured"
+
+
 # Tags per task, in Table 4.1's order. Declared once; everything else derives from it.
 TASK_TAGS: dict[Task, tuple[Tag, ...]] = {
     Task.PICK: (Tag.ACTION, Tag.AGENT, Tag.COLOR, Tag.OBJECT, Tag.DIRECTION),
@@ -129,6 +162,50 @@ TASK_TAGS: dict[Task, tuple[Tag, ...]] = {
         Tag.QUANTITY,
     ),
 }
+
+P, X = FailurePhase, Result
+# The (phase, result) pairs a failure of each task can have: what the simulator can show of it.
+FAILURE_MODES: dict[Task, tuple[tuple[FailurePhase, Result], ...]] = {
+    Task.PICK: ((P.GRASP, X.IN_PLACE), (P.GRASP, X.PUSHED), (P.GRASP, X.KNOCKED_OVER), (P.CARRY, X.DROPPED)),
+    Task.EXCHANGE: (
+        (P.GRASP, X.IN_PLACE),
+        (P.GRASP, X.PUSHED),
+        (P.GRASP, X.KNOCKED_OVER),
+        (P.CARRY, X.DROPPED),
+        (P.HANDOVER, X.DROPPED),
+    ),
+    Task.TWIST: ((P.GRASP, X.IN_PLACE), (P.TWIST, X.IN_PLACE)),
+    Task.OPEN: ((P.GRASP, X.IN_PLACE), (P.CARRY, X.DROPPED), (P.CARRY, X.ON_PAN), (P.RELEASE, X.ON_PAN)),
+    Task.POUR: (
+        (P.GRASP, X.IN_PLACE),
+        (P.GRASP, X.PUSHED),
+        (P.GRASP, X.KNOCKED_OVER),
+        (P.CARRY, X.DROPPED),
+        (P.POUR, X.DROPPED),
+        (P.POUR, X.SPILLED),
+        (P.POUR, X.NOT_POURED),
+    ),
+}
+_OUTCOME_TAGS = (Tag.OUTCOME, Tag.FAILURE, Tag.RESULT)
+# Tags of a failed episode: Table 4.1's without what only a success measures (Open's direction is where
+# the lid was put down, Pour's quantity how much landed in the bowl), then outcome, phase and result.
+FAILURE_TAGS: dict[Task, tuple[Tag, ...]] = {
+    task: tuple(t for t in tags if t not in (Tag.QUANTITY,) and (task, t) != (Task.OPEN, Tag.DIRECTION))
+    + _OUTCOME_TAGS
+    for task, tags in TASK_TAGS.items()
+}
+
+
+def is_failure(tags) -> bool:
+    """Whether a tag set describes a failed episode."""
+    outcome = tags.get(Tag.OUTCOME.value)
+    return (outcome.value if isinstance(outcome, Enum) else outcome) == Outcome.FAILED.value
+
+
+def task_tags(task: Task | str, failed: bool = False) -> tuple[Tag, ...]:
+    """The tags of a task's successful (`TASK_TAGS`) or failed (`FAILURE_TAGS`) episodes."""
+    return (FAILURE_TAGS if failed else TASK_TAGS)[Task(task)]
+
 
 # The values each (task, tag) may take. The action tag's value is the task's own name.
 OPEN_DIRECTIONS: tuple[Location, ...] = (Location.LEFT, Location.RIGHT)
@@ -149,10 +226,16 @@ def tag_values(task: Task, tag: Tag) -> tuple[str, ...]:
     """
     task = Task(task)
     tag = Tag(tag)
-    if tag not in TASK_TAGS[task]:
+    if tag not in TASK_TAGS[task] + FAILURE_TAGS[task]:
         raise ValueError(
             f"tag {tag.value!r} does not apply to task {task.value!r}; it has {_names(TASK_TAGS[task])}"
         )
+    if tag is Tag.OUTCOME:
+        return (Outcome.FAILED.value,)
+    if tag is Tag.FAILURE:
+        return tuple(dict.fromkeys(p.value for p, _ in FAILURE_MODES[task]))
+    if tag is Tag.RESULT:
+        return tuple(dict.fromkeys(r.value for _, r in FAILURE_MODES[task]))
     if tag is Tag.ACTION:
         return (task.value,)
     if tag in (Tag.AGENT, Tag.AGENT1, Tag.AGENT2):
@@ -179,7 +262,9 @@ def validate_tags(tags: dict[str, str]) -> dict[str, str]:
     """Checks a tag dict (`{"task": ..., <tag>: <value>, ...}`) against the schema.
 
     Args:
-        tags: Mapping with key "task" plus exactly the tags of that task.
+        tags: Mapping with key "task" plus exactly the tags of that task: `TASK_TAGS` for a success,
+            `FAILURE_TAGS` for a failure (outcome "failed"), whose phase and result are one of the
+            task's `FAILURE_MODES`.
 
     Returns:
         The same mapping, with enum members converted to plain strings.
@@ -194,13 +279,14 @@ def validate_tags(tags: dict[str, str]) -> dict[str, str]:
     except ValueError:
         raise ValueError(f"unknown task {tags['task']!r}; valid: {_names(Task)}") from None
     out = {"task": task.value}
-    expected = {t.value for t in TASK_TAGS[task]}
+    names = task_tags(task, failed=Tag.OUTCOME.value in tags)
+    expected = {t.value for t in names}
     extra = set(tags) - expected - {"task"}
     if extra:
         raise ValueError(
             f"tags {sorted(extra)} do not apply to task {task.value!r}; it has {sorted(expected)}"
         )
-    for tag in TASK_TAGS[task]:
+    for tag in names:
         if tag.value not in tags:
             raise ValueError(f"task {task.value!r} needs tag {tag.value!r}")
         value = tags[tag.value]
@@ -211,6 +297,12 @@ def validate_tags(tags: dict[str, str]) -> dict[str, str]:
                 f"bad value {value!r} for tag {tag.value!r} of task {task.value!r}; valid: {list(valid)}"
             )
         out[tag.value] = value
+    if Tag.OUTCOME in names:
+        mode = (FailurePhase(out[Tag.FAILURE.value]), Result(out[Tag.RESULT.value]))
+        if mode not in FAILURE_MODES[task]:
+            valid = [(p.value, r.value) for p, r in FAILURE_MODES[task]]
+            raise ValueError(f"failure {mode[0].value!r} with result {mode[1].value!r} is not one of "
+                             f"task {task.value!r}'s {valid}")  # fmt: skip
     return out
 
 

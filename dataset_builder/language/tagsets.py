@@ -13,7 +13,7 @@ import random
 from collections.abc import Iterator, Mapping
 from enum import Enum
 
-from .schema import TASK_TAGS, Agent, Tag, Task, tag_values, validate_tags
+from .schema import FAILURE_MODES, FAILURE_TAGS, TASK_TAGS, Agent, Tag, Task, tag_values, validate_tags
 
 
 def other_agent(agent: str) -> str:
@@ -33,10 +33,16 @@ def other_agent(agent: str) -> str:
 
 
 @functools.cache
-def _admissible(task: str) -> tuple[tuple[str, frozenset[str]], ...]:
+def _admissible(task: str, failed: bool = False) -> tuple[tuple[str, frozenset[str]], ...]:
     """(tag name, admissible values) per tag of a task, cached: `validate_tags` is slow in bulk."""
     task = Task(task)
-    return tuple((tag.value, frozenset(tag_values(task, tag))) for tag in TASK_TAGS[task])
+    tags = (FAILURE_TAGS if failed else TASK_TAGS)[task]
+    return tuple((tag.value, frozenset(tag_values(task, tag))) for tag in tags)
+
+
+@functools.cache
+def _modes(task: str) -> frozenset[tuple[str, str]]:
+    return frozenset((p.value, r.value) for p, r in FAILURE_MODES[Task(task)])
 
 
 _TASK_NAMES = frozenset(t.value for t in Task)
@@ -51,7 +57,8 @@ def _fast_validate(tags: Mapping) -> dict[str, str] | None:
     task = _plain(tags.get("task"))
     if not isinstance(task, str) or task not in _TASK_NAMES:
         return None
-    admissible = _admissible(task)
+    failed = Tag.OUTCOME.value in tags
+    admissible = _admissible(task, failed)
     if len(tags) != len(admissible) + 1:
         return None
     out = {"task": task}
@@ -60,6 +67,8 @@ def _fast_validate(tags: Mapping) -> dict[str, str] | None:
         if not isinstance(value, str) or value not in values:
             return None
         out[name] = value
+    if failed and (out[Tag.FAILURE.value], out[Tag.RESULT.value]) not in _modes(task):
+        return None
     return out
 
 
@@ -104,6 +113,21 @@ def all_tag_sets(task: str) -> Iterator[dict[str, str]]:
         if task is Task.EXCHANGE and out[Tag.AGENT1.value] == out[Tag.AGENT2.value]:
             continue
         yield out
+
+
+def failure_tag_sets(task: str) -> Iterator[dict[str, str]]:
+    """Yields every valid tag set of a task's failed episodes, in a fixed order.
+
+    The success tags that a failure keeps (`schema.FAILURE_TAGS`) times the task's (phase, result) pairs.
+    """
+    task = Task(task)
+    kept = [t for t in FAILURE_TAGS[task] if t not in (Tag.OUTCOME, Tag.FAILURE, Tag.RESULT)]
+    for values in itertools.product(*(tag_values(task, tag) for tag in kept)):
+        out = {"task": task.value, **{tag.value: v for tag, v in zip(kept, values, strict=True)}}
+        if task is Task.EXCHANGE and out[Tag.AGENT1.value] == out[Tag.AGENT2.value]:
+            continue
+        for phase, result in FAILURE_MODES[task]:
+            yield {**out, Tag.OUTCOME.value: "failed", Tag.FAILURE.value: phase.value, Tag.RESULT.value: result.value}
 
 
 def sample_tags(task: str, rng: random.Random) -> dict[str, str]:

@@ -12,7 +12,18 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from dataset_builder.language.schema import Agent, Color, GraspObject, Location, Task, validate_tags
+from dataset_builder.language.schema import (
+    FAILURE_TAGS,
+    Agent,
+    Color,
+    FailurePhase,
+    GraspObject,
+    Location,
+    Outcome,
+    Result,
+    Task,
+    validate_tags,
+)
 from dataset_builder.world.objects import STANDARD_SHAPES, SceneShapes
 
 GRASPABLE = tuple(o.value.replace(" ", "_") for o in GraspObject)  # model names of the five containers
@@ -170,17 +181,30 @@ class TaskBase:
         """Places the episode's objects in the (already reset) world."""
         raise NotImplementedError
 
-    def expert(self, world, spec: EpisodeSpec, steps=None):
-        """The scripted expert: a generator of 14-d actions, marking its steps in `steps` (a `StepLog`)."""
+    def expert(self, world, spec: EpisodeSpec, steps=None, fault=None):
+        """The scripted expert: a generator of 14-d actions, marking its steps in `steps` (a `StepLog`).
+
+        `fault`: a `dataset_builder.faults.Fault` the expert makes (None: the expert as it is).
+        """
         raise NotImplementedError
 
     def check_success(self, world, spec: EpisodeSpec) -> tuple[bool, str]:
         """(success, reason) read from the simulator state at the end of the episode."""
         raise NotImplementedError
 
-    def tags(self, world, spec: EpisodeSpec) -> dict[str, str]:
-        """Table 4.1's tags of the episode, as measured."""
+    def raw_tags(self, world, spec: EpisodeSpec) -> dict:
+        """Table 4.1's tags of the episode but task and action, as measured (not checked)."""
         raise NotImplementedError
+
+    def tags(self, world, spec: EpisodeSpec) -> dict[str, str]:
+        """Table 4.1's tags of the (successful) episode, as measured."""
+        return self._validated(self.raw_tags(world, spec))
+
+    def failure_tags(self, world, spec: EpisodeSpec, phase: FailurePhase, result: Result) -> dict[str, str]:
+        """The tags of a failed episode: those of `FAILURE_TAGS`, with where it failed and its result."""
+        keep = {t.value for t in FAILURE_TAGS[self.name]}
+        raw = {k: v for k, v in self.raw_tags(world, spec).items() if k in keep}
+        return self._validated(raw | {"outcome": Outcome.FAILED, "failure": phase, "result": result})
 
     def _validated(self, tags: dict) -> dict[str, str]:
         return validate_tags({"task": self.name.value, "action": self.name.value, **tags})

@@ -55,8 +55,8 @@ class ExchangeTask(TaskBase):
     def reset_internal(self, world, spec: ExchangeSpec, rng: np.random.Generator) -> None:
         spec.place(world)
 
-    def expert(self, world, spec: ExchangeSpec, steps=None):
-        return exchange_expert.expert(world, spec, steps)
+    def expert(self, world, spec: ExchangeSpec, steps=None, fault=None):
+        return exchange_expert.expert(world, spec, steps, fault)
 
     def check_success(self, world, spec: ExchangeSpec) -> tuple[bool, str]:
         from dataset_builder.world.scene import TABLE_TOP_Z
@@ -71,7 +71,7 @@ class ExchangeTask(TaskBase):
             return False, f"the giver ({spec.giver.value}) still touches the {spec.object.value}"
         return True, "handed over and held by the receiver"
 
-    def tags(self, world, spec: ExchangeSpec) -> dict[str, str]:
-        return self._validated(
+    def raw_tags(self, world, spec: ExchangeSpec) -> dict[str, str]:
+        return (
             {"agent1": spec.giver, "agent2": spec.receiver, "color": spec.color, "object": spec.object}
         )

@@ -99,8 +99,8 @@ class OpenTask(TaskBase):
         lid_half = world.body(LID).half_height
         world.place(LID, (*spec.pan_xy, pan_top + lid_half + 0.001), spec.pan_yaw, on_table=False)
 
-    def expert(self, world, spec: OpenSpec, steps=None):
-        return open_expert.expert(world, spec, steps)
+    def expert(self, world, spec: OpenSpec, steps=None, fault=None):
+        return open_expert.expert(world, spec, steps, fault)
 
     def check_success(self, world, spec: OpenSpec) -> tuple[bool, str]:
         lid, pan = world.body(LID), world.body(PAN)
@@ -125,6 +125,6 @@ class OpenTask(TaskBase):
             )
         return True, f"lid put down at the {side.value} of the saucepan, {dist:.3f} m from its axis"
 
-    def tags(self, world, spec: OpenSpec) -> dict[str, str]:
+    def raw_tags(self, world, spec: OpenSpec) -> dict[str, str]:
         side, _, _ = measured_side(world)
-        return self._validated({"agent": spec.agent, "object": Lid.SAUCEPAN_LID, "direction": side})
+        return ({"agent": spec.agent, "object": Lid.SAUCEPAN_LID, "direction": side})

@@ -50,9 +50,9 @@ class PickTask(TaskBase):
         spec.place(world)
         self._rest_z = None
 
-    def expert(self, world, spec: PickSpec, steps=None):
+    def expert(self, world, spec: PickSpec, steps=None, fault=None):
         self._rest_z = float(world.pose(spec.body)[0][2])
-        return pick_expert.expert(world, spec, steps)
+        return pick_expert.expert(world, spec, steps, fault)
 
     def check_success(self, world, spec: PickSpec) -> tuple[bool, str]:
         z = float(world.pose(spec.body)[0][2])
@@ -65,7 +65,7 @@ class PickTask(TaskBase):
             return False, f"{spec.object.value} still touches the table"
         return True, "lifted and held"
 
-    def tags(self, world, spec: PickSpec) -> dict[str, str]:
-        return self._validated(
+    def raw_tags(self, world, spec: PickSpec) -> dict[str, str]:
+        return (
             {"agent": spec.agent, "color": spec.color, "object": spec.object, "direction": spec.location}
         )

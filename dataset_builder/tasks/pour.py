@@ -243,8 +243,8 @@ class PourTask(TaskBase):
             z = TABLE_TOP_Z + floor + PARTICLE_RADIUS + 0.0005 + k * pitch
             world.place(f"particle{i}", (cx + layer[j][0], cy + layer[j][1], z), on_table=False)
 
-    def expert(self, world, spec: PourSpec, steps=None):
-        return pour_expert.expert(world, spec, steps)
+    def expert(self, world, spec: PourSpec, steps=None, fault=None):
+        return pour_expert.expert(world, spec, steps, fault)
 
     def check_success(self, world, spec: PourSpec) -> tuple[bool, str]:
         n = particle_counts(world, spec)
@@ -257,9 +257,9 @@ class PourTask(TaskBase):
             return False, f"{n['bowl']}/{N_PARTICLES} particles in the bowl: neither partial nor full ({n})"
         return True, f"{n['bowl']}/{N_PARTICLES} particles in the bowl ({q.value}; {n})"
 
-    def tags(self, world, spec: PourSpec) -> dict[str, str]:
+    def raw_tags(self, world, spec: PourSpec) -> dict[str, str]:
         q = quantity(particle_counts(world, spec))
-        return self._validated(
+        return (
             {
                 "agent": spec.agent,
                 "color1": spec.color,

@@ -84,9 +84,9 @@ class TwistTask(TaskBase):
         world.d.qpos[world.lid_hinge_qpos] = 0.0
         self._yaw0 = None
 
-    def expert(self, world, spec: TwistSpec, steps=None):
+    def expert(self, world, spec: TwistSpec, steps=None, fault=None):
         self._yaw0 = _yaw(world.pose(JAR)[1])
-        return twist_expert.expert(world, spec, steps)
+        return twist_expert.expert(world, spec, steps, fault)
 
     def lid_angle(self, world) -> float:
         """The lid's turn relative to the jar (rad), the hinge's angle."""
@@ -115,5 +115,5 @@ class TwistTask(TaskBase):
             world.pose(JAR)[0].round(3).tolist(),
         )
 
-    def tags(self, world, spec: TwistSpec) -> dict[str, str]:
-        return self._validated({"agent": spec.agent, "object": Lid.JAR_LID})
+    def raw_tags(self, world, spec: TwistSpec) -> dict[str, str]:
+        return ({"agent": spec.agent, "object": Lid.JAR_LID})
