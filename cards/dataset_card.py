@@ -17,6 +17,7 @@ from pathlib import Path
 
 from cards.language_summary import EXAMPLE, draw_vqa_example, language_rows, style_counts
 from dataset_builder import features as F
+from dataset_builder.outcomes import OUTCOMES_FILE, failure_counts
 from dataset_builder.provenance import integrator_of
 
 LICENSE = "apache-2.0"
@@ -46,6 +47,7 @@ def card_fields(root: Path) -> dict:
     per_tag: dict[str, Counter] = defaultdict(Counter)
     example = None
     seen = set()
+    tags_of: dict[int, dict] = {}
     for path in sorted((root / "data").rglob("*.parquet")):
         t = pq.read_table(path, columns=["episode_index", F.TAGS])
         for e, tags_json in zip(
@@ -55,6 +57,7 @@ def card_fields(root: Path) -> dict:
                 continue
             seen.add(e)
             tags = json.loads(tags_json)
+            tags_of[e] = tags
             example = example or tags
             per_task[tags["task"]] += 1
             for k, v in tags.items():
@@ -86,6 +89,9 @@ def card_fields(root: Path) -> dict:
         "colors": rc["colors"].split(",") if rc["colors"] != "all" else ["all six"],
         "per_task": dict(sorted(per_task.items())),
         "per_tag": {k: dict(sorted(v.items())) for k, v in sorted(per_tag.items())},
+        "failures": failure_counts(tags_of),  # {} without failures: the card as before
+        "n_failed": sum(sum(c.values()) for c in failure_counts(tags_of).values()),
+        "outcomes_file": OUTCOMES_FILE,
         "codec": F.camera_codec(info) or "unknown codec",
         "camera_shape": tuple(info["features"][F.OBS_IMAGE]["shape"]),
         "example_task": example_task,

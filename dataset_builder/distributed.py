@@ -150,6 +150,7 @@ def write_shard_stats(root: Path, summary) -> None:
             Counter(old.get("attempts", {})) + Counter({t.value: n for t, n in summary.attempts.items()})
         ),
         "failures": old.get("failures", []) + summary.failures,
+        "failed": dict(Counter(old.get("failed", {})) + summary.failed),
         "skipped": old.get("skipped", []) + summary.skipped,
         "timings": dict(Counter(old.get("timings", {})) + Counter(summary.timings)),
     }
@@ -207,6 +208,7 @@ def shard_summary(cfg, root: Path, wall_s: float):
         summary.recorded.update({Task(t): n for t, n in s["recorded"].items()})
         summary.attempts.update({Task(t): n for t, n in s["attempts"].items()})
         summary.failures += s["failures"]
+        summary.failed.update(s.get("failed", {}))
         summary.skipped += s["skipped"]
         summary.timings.update(s["timings"])
     return summary
@@ -247,6 +249,7 @@ def merge_shards(cfg) -> Path:
 
     from cards.dataset_card import write_dataset_card
     from dataset_builder.language_rows import merge_sidecars, write_language_rows
+    from dataset_builder.outcomes import write_outcomes
     from dataset_builder.provenance import check_same_physics, write_provenance
 
     root = cfg.dataset_root()
@@ -289,6 +292,7 @@ def merge_shards(cfg) -> Path:
     write_provenance(root, cfg, episodes_done=total, next_slot=cfg.slots().stop)
     merge_sidecars([s.dataset_root() for s in shards], root)  # episode indices changed, seeds did not
     write_language_rows(root)
+    write_outcomes(root)  # episode indices changed in the merge
     write_dataset_card(root)
     return root
 

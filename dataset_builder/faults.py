@@ -90,7 +90,7 @@ FAULT_RANGES: dict[Task, dict[FaultKind, tuple[float, float]]] = {
     },
     Task.OPEN: {
         FaultKind.GRASP_OFFSET: (0.015, 0.04),
-        FaultKind.EARLY_CLOSE: (0.0, 0.6),
+        FaultKind.EARLY_CLOSE: (0.0, 0.4),  # closer to the knob, fingertips closing on it went unstable
         FaultKind.CARRY_RELEASE: (5, 45),  # the carry is 45 steps
     },
     Task.POUR: {

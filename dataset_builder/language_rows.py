@@ -30,6 +30,7 @@ import pyarrow.parquet as pq
 
 from dataset_builder import features as F
 from dataset_builder.grounding import frame_time, vqa_rows
+from dataset_builder.language.schema import is_failure
 from dataset_builder.language.step_sentences import plan_text, render_steps
 
 SIDECAR = "robodesc_language.jsonl"
@@ -86,7 +87,10 @@ def motion_text(states: np.ndarray, sites: np.ndarray, a: int, b: int) -> str:
 
 
 def episode_language(world, ep, fps: int) -> dict:
-    """The language of one successful episode, as the JSON line `SIDECAR` keeps.
+    """The language of one episode, as the JSON line `SIDECAR` keeps.
+
+    A failed episode gets its motion rows and grounded answers (what the simulator measured) but no
+    plan, subtask or memory rows: those would say that each of the expert's steps was done.
 
     Args:
         world: The world the episode ran in (still at hand: grounded answers render from it).
@@ -98,16 +102,18 @@ def episode_language(world, ep, fps: int) -> dict:
     """
     steps = ep.step_frames()
     frames = [(frame, step) for frame, step, _ in steps]
-    sentences = render_steps(ep.tags, [step for _, step in frames], ep.seed)
+    sentences = None if is_failure(ep.tags) else render_steps(ep.tags, [step for _, step in frames], ep.seed)
     # motion between the exact control steps where the steps start (the frames round them up)
     starts = np.asarray([state for _, _, state in steps] + [ep.states[-1]])
     sites, _ = world.geometry.grip_poses(starts)
-    persistent = [_row("plan", plan_text(sentences.subtasks), 0.0)]
+    failed = is_failure(ep.tags)
+    persistent = [] if failed else [_row("plan", plan_text(sentences.subtasks), 0.0)]
     for k, (frame, _) in enumerate(frames):
         t = frame_time(frame, fps)
-        persistent.append(_row("subtask", sentences.subtasks[k], t))
+        if not failed:
+            persistent.append(_row("subtask", sentences.subtasks[k], t))
         persistent.append(_row("motion", motion_text(starts, sites, k, k + 1), t))
-        if k:
+        if k and not failed:
             persistent.append(_row("memory", sentences.memory(k), t))
     events, centres = vqa_rows(world, ep, frames, fps)
     return {"seed": int(ep.seed), "persistent": persistent, "events": events, "centres": centres}

@@ -49,6 +49,7 @@ def comparable_settings(record_config: dict) -> dict:
     return {k: record_config.get(k) for k in SETTINGS} | {
         "condition": record_config.get("condition") or "standard",
         "carry_particles": record_config.get("carry_particles", False),
+        "failure_rate": record_config.get("failure_rate", 0.0),  # datasets before failures: none
     }
 
 
@@ -162,6 +163,15 @@ def _versions() -> dict[str, str]:
     return {p: version(p) for p in ("robodesc", "robosuite", "mujoco", "lerobot", "numpy")}
 
 
+def _record_config(cfg: RecordConfig) -> dict:
+    """The config as provenance keeps it; a recording without failures names no failure rate (its
+    provenance is byte for byte what it was before failures existed)."""
+    out = vars(cfg) | {"tasks_resolved": [t.value for t in cfg.task_list()]}
+    if not out.get("failure_rate"):
+        out.pop("failure_rate", None)
+    return out
+
+
 def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slot: int) -> None:
     """Writes meta/robodesc.json (atomically: a kill mid-write leaves the previous file)."""
     from dataset_builder import conditions as C
@@ -171,7 +181,7 @@ def write_provenance(root: Path, cfg: RecordConfig, episodes_done: int, next_slo
     prov = {
         "format": FORMAT,
         "versions": _versions(),
-        "record_config": vars(cfg) | {"tasks_resolved": [t.value for t in cfg.task_list()]},
+        "record_config": _record_config(cfg),
         "seeding": seeding.describe() | {"split_offset": seeding.split_offset(cfg.split, cfg.condition)},
         "scene": {
             "control_hz": CONTROL_HZ,

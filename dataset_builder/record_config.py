@@ -67,6 +67,9 @@ class RecordConfig:
     colors: str = "all"
     # Tries per episode slot before it is skipped
     max_attempts: int = 5
+    # Share of episode slots that record a failure (0..1): an injected fault per try, the failure read
+    # from the simulator, a try whose fault did not matter retried. 0 (default): every episode a success
+    failure_rate: float = 0.0
     # First episode slot (shards of a larger recording start later)
     first_slot: int = 0
     # Parallel recording processes; > 1 records seed-range shards with datatrove, then merges them
@@ -95,6 +98,8 @@ class RecordConfig:
             raise RecordError(
                 f"--max_attempts must be in [1, {seeding.MAX_ATTEMPTS}]; got {self.max_attempts}"
             )
+        if not isinstance(self.failure_rate, int | float) or not 0.0 <= self.failure_rate <= 1.0:
+            raise RecordError(f"--failure_rate must be a share in [0, 1]; got {self.failure_rate}")
         if self.first_slot < 0:
             raise RecordError(f"--first_slot must be >= 0; got {self.first_slot}")
         if self.workers <= 0 or self.shard_size <= 0:
@@ -162,6 +167,12 @@ class RecordConfig:
     def slot_seed(self, slot: int, attempt: int = 0) -> int:
         """The seed of try `attempt` of episode slot `slot`."""
         return seeding.episode_seed(self.split, self.condition, self.seed, slot, attempt)
+
+    def failure_slot(self, slot: int) -> bool:
+        """Whether episode slot `slot` records a failure (drawn from its first seed: shards agree)."""
+        from dataset_builder.faults import is_failure_slot
+
+        return is_failure_slot(self.slot_seed(slot), self.failure_rate)
 
 
 @dataclass

@@ -3,6 +3,9 @@
     slot k (0..N-1) --> task = tasks[k % len(tasks)], seed = split offset + base seed + k
         --> run_episode (world reset, objects placed, expert driven at 20 Hz, success read from the sim)
         --> failed? retry the slot with seed + seeding.ATTEMPT_STRIDE (reported, never written as a success)
+        (a failure slot, `--failure_rate`: each try gets a fault; the first failure the simulator names
+        is written as the failure it is; a try whose fault did not matter is retried, the last kept as
+        the success it is when no try failed)
         --> add_frame x T (state, action, front image, tags, captions, seed) --> save_episode
     --> finalize --> language rows (paraphrases, steps, grounded VQA) --> meta/robodesc.json
 
@@ -39,6 +42,8 @@ class RecordSummary:
     attempts: Counter = field(default_factory=Counter)
     failures: list[dict] = field(default_factory=list)
     skipped: list[int] = field(default_factory=list)
+    # Failure episodes written, by "task/phase" (`--failure_rate`).
+    failed: Counter = field(default_factory=Counter)
     wall_s: float = 0.0
     resumed_from: int = 0
     # Episodes recorded by this run where `recorded` also counts earlier runs' (a resumed sharded run).
@@ -46,8 +51,9 @@ class RecordSummary:
     timings: Counter = field(default_factory=Counter)  # seconds: sim, render, write (encode + parquet)
 
     def success_rate(self, task: Task) -> float:
-        """Successful episodes / attempts of a task."""
-        return self.recorded[task] / self.attempts[task] if self.attempts[task] else float("nan")
+        """Successful episodes / attempts of a task (failure episodes written are not successes)."""
+        failed = sum(n for k, n in self.failed.items() if k.split("/")[0] == task.value)
+        return (self.recorded[task] - failed) / self.attempts[task] if self.attempts[task] else float("nan")
 
     def report(self) -> str:
         """A human-readable summary."""
@@ -59,6 +65,9 @@ class RecordSummary:
             )
         n = sum(self.recorded.values())
         lines.append(f"  failures retried: {len(self.failures)}, slots skipped: {len(self.skipped)}")
+        if self.failed:
+            kept = ", ".join(f"{k} {n}" for k, n in sorted(self.failed.items()))
+            lines.append(f"  failure episodes written: {sum(self.failed.values())} ({kept})")
         new = n if self.this_run is None else self.this_run  # not the shards recorded by an earlier run
         rate = new / self.wall_s * 3600 if self.wall_s else 0.0
         lines.append(f"  this run: {new} episodes, wall time {self.wall_s:.1f} s, {rate:.0f} episodes/hour")
@@ -92,22 +101,34 @@ def record(
 
 
 def _record_slot(cfg: RecordConfig, slot: int, worlds, choices, summary: RecordSummary):
-    """Runs the tries of one episode slot; returns its successful episode, or None (the slot skipped)."""
+    """Runs the tries of one episode slot; returns the episode to write, or None (the slot skipped).
+
+    A success slot returns its first success. A failure slot (`RecordConfig.failure_slot`) gives every
+    try a fault drawn from its seed and returns its first failure the simulator names; a success (the
+    fault did not matter) is retried, and returned as a success if it was the last try.
+    """
     from dataset_builder.episode import run_episode
+    from dataset_builder.faults import draw_fault
 
     tasks = cfg.task_list()
     task = tasks[slot % len(tasks)]  # the global slot decides: shards record the same episodes
+    failure_slot = cfg.failure_slot(slot)
     for attempt in range(cfg.max_attempts):
         seed = cfg.slot_seed(slot, attempt)
         world = worlds.for_episode(task, seed, cfg.condition)
+        fault = draw_fault(task, seed) if failure_slot else None
         ep = run_episode(
-            world, task, seed, choices, record_every=CONTROL_HZ // cfg.fps, condition=cfg.condition
+            world, task, seed, choices, record_every=CONTROL_HZ // cfg.fps, condition=cfg.condition, fault=fault
         )
         summary.attempts[task] += 1
-        if ep.success:
+        if ep.success and (not failure_slot or attempt == cfg.max_attempts - 1):
+            return ep  # (a failure slot's last try: none of its faults mattered, a success)
+        if ep.failure is not None:
+            summary.failed[f"{task.value}/{ep.failure[0].value}"] += 1
             return ep
-        summary.failures.append({"slot": slot, "task": task.value, "seed": seed, "reason": ep.reason})
-        logger.warning("slot %d %s seed %d failed: %s", slot, task.value, seed, ep.reason)
+        reason = "the fault did not make it fail" if ep.success else ep.reason
+        summary.failures.append({"slot": slot, "task": task.value, "seed": seed, "reason": reason})
+        logger.warning("slot %d %s seed %d retried: %s", slot, task.value, seed, reason)
     summary.skipped.append(slot)
     return None
 
@@ -120,6 +141,7 @@ def _record(
     from cards.dataset_card import write_dataset_card
     from dataset_builder.episode import WorldPool
     from dataset_builder.language_rows import append_language, episode_language, write_language_rows
+    from dataset_builder.outcomes import write_outcomes
 
     datasets.disable_progress_bars()  # lerobot's per-episode `Map` bars would bury ours
     quiet_ffmpeg()
@@ -168,6 +190,7 @@ def _record(
         if own_worlds:
             worlds.close()
     write_language_rows(summary.root)
+    write_outcomes(summary.root)
     write_dataset_card(summary.root)
     summary.wall_s = time.perf_counter() - t0
     return summary

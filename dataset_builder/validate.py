@@ -6,8 +6,10 @@ Checks the schema and feature names, every episode's frame count, that video fra
 episode's first and last timestamp, that tags are valid and agree with what the inverse template engine
 reads from the canonical sentence and from every paraphrase, that seeds are unique, and the language
 columns (`dataset_builder.language_check`: lerobot's own validator, subtask timing, the subtasks read
-back to the tags, every bounding box inside the frame and on its object). Prints one line
-per problem (with the episode index) and exits 0 only if everything passes; a folder that is not a
+back to the tags, every bounding box inside the frame and on its object), and that the failure
+episodes (`--failure_rate`) are the ones `meta/robodesc_outcomes.json` lists. Prints one line per
+problem (with the episode index), then the failure episodes per task and phase, and exits 0 only if
+everything passes; a folder that is not a
 LeRobotDataset (or a corrupt one) gets a clear error, not a traceback.
 """
 
@@ -26,6 +28,7 @@ from dataset_builder.dataset_files import missing_files_message
 from dataset_builder.language import parse
 from dataset_builder.language.schema import validate_tags
 from dataset_builder.language_check import check_language
+from dataset_builder.outcomes import OUTCOMES_FILE, failure_counts, outcomes
 from dataset_builder.world.sim import STATE_NAMES
 
 logger = logging.getLogger(__name__)
@@ -42,6 +45,7 @@ class Report:
     root: Path
     episodes: int = 0
     problems: list[tuple[int, str]] = field(default_factory=list)
+    failures: dict[str, dict[str, int]] = field(default_factory=dict)  # task -> {"phase/result": n}
 
     @property
     def ok(self) -> bool:
@@ -55,6 +59,8 @@ class Report:
     def text(self) -> str:
         """One line per problem, then a verdict."""
         lines = [f"{'episode ' + str(e) if e >= 0 else 'dataset'}: {m}" for e, m in self.problems]
+        for task, modes in self.failures.items():
+            lines.append(f"failure episodes of {task}: " + ", ".join(f"{m} {n}" for m, n in modes.items()))
         verdict = "OK" if self.ok else f"{len(self.problems)} problem(s)"
         return "\n".join([*lines, f"{self.root}: {self.episodes} episodes checked, {verdict}"])
 
@@ -155,7 +161,25 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
                 except Exception as err:  # noqa: BLE001 - any decoder failure is a problem to report
                     rep.add(e, f"video frame {idx} does not decode: {type(err).__name__}: {err}")
     check_language(root, tags_of, seed_of, int(feats[F.OBS_IMAGE]["shape"][0]), rep.add)
+    _check_outcomes(root, tags_of, rep)
     return rep
+
+
+def _check_outcomes(root: Path, tags_of: dict[int, dict], rep: Report) -> None:
+    """The failures per task and phase; `meta/OUTCOMES_FILE` lists exactly the failure episodes."""
+    rep.failures = failure_counts(tags_of)
+    path = root / "meta" / OUTCOMES_FILE
+    if not path.is_file():
+        if rep.failures:
+            rep.add(-1, f"meta/{OUTCOMES_FILE} is missing; the data holds failure episodes")
+        return
+    try:
+        listed = json.loads(path.read_text())
+    except ValueError as e:
+        rep.add(-1, f"meta/{OUTCOMES_FILE} is not valid JSON ({e})")
+        return
+    if listed != outcomes(tags_of):
+        rep.add(-1, f"meta/{OUTCOMES_FILE} does not list the episodes whose tags say they failed")
 
 
 @cli_main(DatasetError)

@@ -24,7 +24,9 @@ import re
 from typing import NamedTuple
 
 from .lexicon import (
+    ACTION_BASES,
     ACTION_VERBS,
+    ATTEMPT_VERBS,
     AGENT_NOUNS,
     AGENT_SIDES,
     BOWL_BY_PARTS,
@@ -33,6 +35,7 @@ from .lexicon import (
     BOWL_SIZES,
     COLOR_TERMS,
     DETERMINERS,
+    FAILURE_TERMS,
     GIVER_CUES,
     LOCATION_TERMS,
     OBJECT_TERMS,
@@ -41,7 +44,7 @@ from .lexicon import (
     RECEIVER_CUES,
     location_cues,
 )
-from .schema import MISSING, TASK_TAGS, Lid, Tag, Task, tag_values
+from .schema import MISSING, Lid, Outcome, Tag, Task, tag_values, task_tags
 from .tagsets import other_agent
 
 logger = logging.getLogger(__name__)
@@ -60,6 +63,9 @@ def _build_lexicon() -> dict[tuple[str, ...], tuple[str, str]]:
     for task, pairs in ACTION_VERBS.items():
         entries += [(form, "action", task) for pair in pairs for form in pair]
     entries += [(verb, "receive", Task.EXCHANGE.value) for verb in RECEIVE_VERBS]
+    entries += [(base, "action", task) for task, bases in ACTION_BASES.items() for base in bases]
+    entries += [(verb, "attempt", Outcome.FAILED.value) for verb in ATTEMPT_VERBS]
+    entries += [(term, "failure", "|".join(mode)) for mode, terms in FAILURE_TERMS.items() for term in terms]
     entries += [(term, "color", value) for value, terms in COLOR_TERMS.items() for term in terms]
     entries += [(term, "object", value) for value, terms in OBJECT_TERMS.items() for term in terms]
     entries += [(term, "size", value) for value, terms in BOWL_SIZES.items() for term in terms]
@@ -98,9 +104,9 @@ _TASKS: dict[str, Task] = {t.value: t for t in Task}
 
 
 @functools.cache
-def _plan(task: Task) -> tuple[tuple[str, tuple[str, ...]], ...]:
-    """(tag name, admissible values) for each tag of a task but the action."""
-    return tuple((tag.value, tag_values(task, tag)) for tag in TASK_TAGS[task] if tag is not Tag.ACTION)
+def _plan(task: Task, failed: bool = False) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """(tag name, admissible values) for each tag of a task's successes (or failures) but the action."""
+    return tuple((tag.value, tag_values(task, tag)) for tag in task_tags(task, failed) if tag is not Tag.ACTION)
 
 
 class Mention(NamedTuple):
@@ -154,6 +160,8 @@ class _Reading:
     bowls: list[str] = dataclasses.field(default_factory=list)
     locations: list[str] = dataclasses.field(default_factory=list)
     quantities: list[str] = dataclasses.field(default_factory=list)
+    attempted: bool = False
+    failures: list[str] = dataclasses.field(default_factory=list)  # "phase|result" of failure clauses
 
 
 def _cue(tokens: list[str], start: int) -> str | None:
@@ -207,6 +215,10 @@ def _read(tokens: list[str], mentions: list[Mention]) -> _Reading:
             (cued_locations if cued else other_locations).append(m.value)
         elif m.kind == "quantity":
             reading.quantities.append(m.value)
+        elif m.kind == "attempt":
+            reading.attempted = True
+        elif m.kind == "failure":
+            reading.failures.append(m.value)
         i += 1
     reading.locations = cued_locations + other_locations
     return reading
@@ -260,7 +272,9 @@ def parse(sentence: str, task: str | None = None) -> dict[str, str]:
             inferred from the action word, or failing that from a lid or a bowl.
 
     Returns:
-        `{"task": <task>, <tag>: <value or MISSING>, ...}` with exactly the tags of the task. "action" is
+        `{"task": <task>, <tag>: <value or MISSING>, ...}` with exactly the tags of the task: those of a
+        failure (`schema.FAILURE_TAGS`, outcome "failed") where the sentence has an attempt verb or a
+        failure clause ("tried to ... but dropped it"), else those of a success. "action" is
         the task named by the sentence's verb (possibly another task, or MISSING), not the `task` argument.
         If no task is given and none can be inferred, `{"task": MISSING, "action": MISSING}`.
 
@@ -280,6 +294,9 @@ def parse(sentence: str, task: str | None = None) -> dict[str, str]:
             return {"task": MISSING, Tag.ACTION.value: MISSING}
         task_enum = _TASKS[guessed]
     giver, receiver = _exchange_roles(reading) if task_enum is Task.EXCHANGE else (MISSING, MISSING)
+    failed = reading.attempted or bool(reading.failures)
+    phases = [f.split("|")[0] for f in reading.failures]
+    results = [f.split("|")[1] for f in reading.failures]
     candidates: dict[str, list[str]] = {
         "agent": [m.value for m, _ in reading.agents],
         "agent1": [giver],
@@ -292,8 +309,11 @@ def parse(sentence: str, task: str | None = None) -> dict[str, str]:
         "object2": reading.bowls,
         "direction": reading.locations,
         "quantity": reading.quantities,
+        "outcome": [Outcome.FAILED.value],
+        "failure": phases[:1],
+        "result": results[:1],
     }
     out = {"task": task_enum.value, Tag.ACTION.value: reading.action or MISSING}
-    for name, valid in _plan(task_enum):
+    for name, valid in _plan(task_enum, failed):
         out[name] = _first_valid(candidates[name], valid)
     return out

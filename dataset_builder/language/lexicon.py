@@ -10,7 +10,7 @@ Tables are keyed by the schema's plain string values (`schema.py`), never by new
 
 from __future__ import annotations
 
-from .schema import Agent, Bowl, Color, GraspObject, Lid, Location, Quantity, Task
+from .schema import Agent, Bowl, Color, FailurePhase, GraspObject, Lid, Location, Quantity, Result, Task
 
 DETERMINERS: tuple[str, ...] = ("the", "a")
 """Determiners of the object noun phrase; "a" becomes "an" before a vowel when rendered."""
@@ -35,6 +35,36 @@ ACTION_VERBS: dict[str, tuple[tuple[str, str], ...]] = {
 }
 """Task -> (active past, passive participle) pairs. No form is shared between two tasks, so the verb alone
 tells the task. Exchange verbs are *giving* verbs: the subject (active) or by-agent (passive) is the giver."""
+
+ACTION_BASES: dict[str, tuple[str, ...]] = {
+    Task.PICK.value: ("pick up", "take", "grab", "lift"),
+    Task.EXCHANGE.value: ("hand", "pass", "give"),
+    Task.TWIST.value: ("twist", "rotate"),  # not "turn": a step sentence says "a quarter turn"
+    Task.OPEN.value: ("open", "remove"),
+    Task.POUR.value: ("pour",),  # not "empty": a step sentence says "its empty gripper"
+}
+"""Task -> the base forms of its verbs, after an attempt verb ("tried to pick up"); none is another task's."""
+
+ATTEMPT_VERBS: tuple[str, ...] = ("tried", "attempted")
+"""Verbs that open a failed episode's sentence ("The left robot tried to ..."): their presence is the
+outcome "failed"."""
+
+_P, _X = FailurePhase, Result
+FAILURE_TERMS: dict[tuple[str, str], tuple[str, ...]] = {
+    (_P.GRASP.value, _X.IN_PLACE.value): ("missed it and it stayed in place", "failed to grasp it and it stayed in place"),
+    (_P.GRASP.value, _X.PUSHED.value): ("pushed it aside instead of grasping it", "missed it and pushed it aside"),
+    (_P.GRASP.value, _X.KNOCKED_OVER.value): ("knocked it over", "tipped it over"),
+    (_P.CARRY.value, _X.DROPPED.value): ("dropped it", "let it fall onto the table"),
+    (_P.CARRY.value, _X.ON_PAN.value): ("dropped it back onto the saucepan", "let it fall back onto the saucepan"),
+    (_P.HANDOVER.value, _X.DROPPED.value): ("dropped it during the handover", "it fell during the handover"),
+    (_P.RELEASE.value, _X.ON_PAN.value): ("let go of it on the saucepan", "released it onto the saucepan"),
+    (_P.TWIST.value, _X.IN_PLACE.value): ("turned it too little", "stopped turning it too soon"),
+    (_P.POUR.value, _X.DROPPED.value): ("dropped it while pouring", "let it fall while pouring"),
+    (_P.POUR.value, _X.SPILLED.value): ("spilled it beside the bowl", "spilled it next to the bowl"),
+    (_P.POUR.value, _X.NOT_POURED.value): ("tilted it too little", "did not tilt it far enough"),
+}  # fmt: skip
+"""(failure phase, result) -> the clause after "but" that says what went wrong and what became of the
+object. Each names its pair alone: the inverse engine reads both tags from it."""
 
 RECEIVE_VERBS: tuple[str, ...] = ("received",)
 """Exchange verbs whose subject is the *receiver* ("The right robot received the mug from the left robot")."""

@@ -22,8 +22,11 @@ import re
 import string
 from collections.abc import Iterator, Mapping
 
+from .failure_structures import FAILURE_STRUCTURES
 from .lexicon import (
+    ACTION_BASES,
     ACTION_VERBS,
+    ATTEMPT_VERBS,
     AGENT_NOUNS,
     AGENT_SIDES,
     BOWL_NOUN,
@@ -31,6 +34,7 @@ from .lexicon import (
     BOWL_SIZES,
     COLOR_TERMS,
     DETERMINERS,
+    FAILURE_TERMS,
     LOCATION_TERMS,
     OBJECT_TERMS,
     PLACE_VERBS,
@@ -40,8 +44,8 @@ from .lexicon import (
     TABLE_FRAMES,
     bowl_parts,
 )
-from .schema import TASK_TAGS, Task, tag_values
-from .tagsets import all_tag_sets, check_tags
+from .schema import Task, is_failure, tag_values, task_tags
+from .tagsets import all_tag_sets, check_tags, failure_tag_sets
 
 N_PARAPHRASES = 4
 """Paraphrases per tag set besides the canonical sentence (the thesis annotates 4 sentences per demo)."""
@@ -109,16 +113,22 @@ class Captions:
         return [self.canonical, *self.paraphrases]
 
 
-def structures(task: str) -> tuple[str, ...]:
+def structures(task: str, failed: bool = False) -> tuple[str, ...]:
     """Returns the sentence structures (format strings) of a task; index 0 is the canonical one.
 
     Args:
         task: A `Task` value.
+        failed: The structures of its failed episodes (`failure_structures.py`) instead.
 
     Raises:
         ValueError: If `task` is not a `Task` value.
     """
-    return STRUCTURES[Task(task).value]
+    return (FAILURE_STRUCTURES if failed else STRUCTURES)[Task(task).value]
+
+
+def structures_of(tags: Mapping[str, str]) -> tuple[str, ...]:
+    """The structures of a tag set: its task's, those of a failure where the tags say it failed."""
+    return structures(tags["task"], failed=is_failure(tags))
 
 
 @functools.cache
@@ -157,6 +167,8 @@ def slot_options(tags: Mapping[str, str], slot: str) -> tuple[str, ...]:
     """
     if slot == "bowl":
         key: str | tuple[str, str] | None = (tags["object2"], tags["color2"])
+    elif slot == "fail":
+        key = (tags["failure"], tags["result"])
     else:
         key = tags[_SLOT_TAG[slot]] if slot in _SLOT_TAG else None
     return _options(tags["task"], slot, key)
@@ -173,6 +185,12 @@ def _options(task: str, slot: str, key: str | tuple[str, str] | None) -> tuple[s
             return tuple(passive for _, passive in ACTION_VERBS[task])
         case "receive":
             return RECEIVE_VERBS
+        case "try":
+            return ATTEMPT_VERBS
+        case "base":
+            return ACTION_BASES[task]
+        case "fail":
+            return FAILURE_TERMS[key]
         case "det":
             return DETERMINERS
         case "color" | "color1":
@@ -225,7 +243,7 @@ def render(tags: Mapping[str, str], structure: int = 0, choices: Mapping[str, in
         IndexError: If `structure` or a choice is out of range.
     """
     tags = check_tags(tags)
-    return _render(tags, structures(tags["task"])[structure], choices or {})
+    return _render(tags, structures_of(tags)[structure], choices or {})
 
 
 def variants(tags: Mapping[str, str], structure: int) -> Iterator[str]:
@@ -242,7 +260,7 @@ def variants(tags: Mapping[str, str], structure: int) -> Iterator[str]:
         ValueError: If the tags are invalid.
     """
     tags = check_tags(tags)
-    template = structures(tags["task"])[structure]
+    template = structures_of(tags)[structure]
     names = slots(template)
     ranges = [range(len(slot_options(tags, name))) for name in names]
     for combo in itertools.product(*ranges):
@@ -264,7 +282,7 @@ def generate(tags: Mapping[str, str], seed: int) -> Captions:
         ValueError: Naming the bad tag or value if the tag set is invalid.
     """
     tags = check_tags(tags)
-    templates = STRUCTURES[tags["task"]]
+    templates = structures_of(tags)
     canonical = _render(tags, templates[0], {})
     rng = random.Random(seed)
     order = rng.sample(range(len(templates)), len(templates))
@@ -289,35 +307,53 @@ def generate(tags: Mapping[str, str], seed: int) -> Captions:
     return Captions(canonical=canonical, paraphrases=paraphrases)
 
 
-def _one_tag_changes(task: str) -> Iterator[dict[str, str]]:
+def _one_tag_changes(task: str, failed: bool = False) -> Iterator[dict[str, str]]:
     """A base tag set and every set that differs from it in one tag: together they reach every option.
 
     Each slot phrase is built from independent per-tag word lists, so the union of the words over these
     sets equals the union over all tag sets (an Exchange with equal robots is fine here: options only).
+    A failure's phase and result are read together (one clause): every pair of the task is reached.
     """
-    base = next(all_tag_sets(task))
+    base = next(failure_tag_sets(task) if failed else all_tag_sets(task))
     yield base
-    for tag in TASK_TAGS[Task(task)]:
+    if failed:
+        yield from (t for t in failure_tag_sets(task) if all(t[k] == base[k] for k in base if k not in ("failure", "result")))
+    for tag in task_tags(task, failed):
+        if tag.value in ("failure", "result"):
+            continue
         for value in tag_values(task, tag):
             yield {**base, tag.value: value}
 
 
 @functools.cache
-def _vocabulary() -> frozenset[str]:
+def _vocabulary(failures: bool = False) -> frozenset[str]:
     words: set[str] = set()
-    for task, templates in STRUCTURES.items():
+    sets = [(STRUCTURES, False)] + ([(FAILURE_STRUCTURES, True)] if failures else [])
+    for table, failed in sets:
+        words |= _words(table, failed)
+    return frozenset(words)
+
+
+def _words(table: dict[str, tuple[str, ...]], failed: bool) -> set[str]:
+    words: set[str] = set()
+    for task, templates in table.items():
         names = {name for template in templates for name in slots(template)}
         for template in templates:
             words.update(re.findall(r"[a-z]+", re.sub(r"\{\w+\}", " ", template)))
-        for tags in _one_tag_changes(task):
+        for tags in _one_tag_changes(task, failed):
             for name in names:
                 for phrase in slot_options(tags, name):
                     words.update(phrase.split())
                     if name != "det" and phrase[0] in "aeiou" and "a" in DETERMINERS:
                         words.add("an")  # "a" + vowel is rendered "an" (_finish)
-    return frozenset(words)
+    return words
 
 
-def vocabulary() -> set[str]:
-    """Returns every word (lower case) that some sentence of some structure can contain."""
-    return set(_vocabulary())
+def vocabulary(failures: bool = False) -> set[str]:
+    """Returns every word (lower case) that some sentence of some structure can contain.
+
+    Args:
+        failures: Also the words of failed episodes' sentences (default: those of successes alone, the
+            words of every recording without failures).
+    """
+    return set(_vocabulary(failures))
