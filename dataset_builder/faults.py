@@ -33,6 +33,7 @@ class FaultKind(StrEnum):
     EARLY_CLOSE = "early_close"  # the descent stops at `amount` of the way down and the gripper closes
     CARRY_RELEASE = "carry_release"  # the gripper opens `amount` control steps into the carry
     LATE_CLOSE = "late_close"  # Exchange: the receiver closes `amount` steps after the giver lets go
+    PLACE_SHORT = "place_short"  # Open: the lid put down `amount` m short of its place, on the pan's rim
     TWIST_SHORT = "twist_short"  # the twist turns only `amount` of its angle
     POUR_SHALLOW = "pour_shallow"  # the tilt stops at `amount` rad
     POUR_BESIDE = "pour_beside"  # the pour pose `amount` m short of the bowl: the flow lands beside it
@@ -92,6 +93,7 @@ FAULT_RANGES: dict[Task, dict[FaultKind, tuple[float, float]]] = {
         FaultKind.GRASP_OFFSET: (0.015, 0.04),
         FaultKind.EARLY_CLOSE: (0.0, 0.4),  # closer to the knob, fingertips closing on it went unstable
         FaultKind.CARRY_RELEASE: (5, 45),  # the carry is 45 steps
+        FaultKind.PLACE_SHORT: (0.04, 0.09),  # the lid's rim 4 cm from the pan's at its place
     },
     Task.POUR: {
         FaultKind.GRASP_OFFSET: (0.03, 0.06),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataset_builder.faults import FaultKind
 from dataset_builder.language.steps import StepKind
 from dataset_builder.world.scene import TABLE_TOP_Z
 from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion, faulty_grasp, release_during
@@ -24,8 +25,9 @@ def expert(world, spec, steps=None, fault=None) -> Actions:
     """Scripted Open for a `dataset_builder.tasks.open.OpenSpec`, marking its steps in `steps`.
 
     `fault`: a `dataset_builder.faults.Fault` to make (None: none): the knob grasp off the knob, a
-    descent stopped part of the way down, or the gripper opening during the carry; with one, a lid that
-    is not in the hand leaves the carry on its planned path.
+    descent stopped part of the way down, the gripper opening during the carry, or the lid put down
+    short of its place (PLACE_SHORT); with one, a lid that is not in the hand leaves the carry on its
+    planned path.
     """
     mo = Motion(world, steps, fault)
     side = spec.agent
@@ -52,6 +54,9 @@ def expert(world, spec, steps=None, fault=None) -> Actions:
     if fault is not None and np.linalg.norm(offset) > MISSED:  # not in the hand: as if it were
         offset = np.array([0.0, 0.0, half - KNOB_GRIP])
     target = np.array([*spec.target_xy, 0.0])
+    if fault is not None and fault.kind is FaultKind.PLACE_SHORT:  # put down nearer the pan, on its rim
+        away = target[:2] - np.asarray(spec.pan_xy)
+        target[:2] -= fault.amount * away / np.linalg.norm(away)
     target[2] = TABLE_TOP_Z + half + RELEASE_GAP
     carry_z = site[2]
     mo.begin(StepKind.CARRY, side)

@@ -35,7 +35,7 @@ from robodesc.data import CaptionDataset, DataNeeds, DatasetConfig, EpisodeIndex
 from robodesc.data.episodes import JointSampling, parse_pairs
 from robodesc.data.vocab import tokenize
 from robodesc.evaluate_report import draw_figures, markdown_tables, write_predictions
-from robodesc.metrics import TAG_METRIC_KEYS, compute_tag_metrics, per_task_metrics, predicted_tag_accuracy
+from robodesc.metrics import FAILURE_METRIC_KEYS, TAG_METRIC_KEYS, compute_tag_metrics, per_task_metrics, predicted_tag_accuracy
 from robodesc.models import MODELS, RobodescModel
 from robodesc.models.pretrained import CHECKPOINT_FORMAT_KEY, read_checkpoint_config
 from robodesc.predict import predict, predict_tags
@@ -253,6 +253,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     tags = [dataset.index.tags[i] for i, _ in dataset.samples]
     tag_scores = compute_tag_metrics(predictions, tags)
     results: dict = {k: tag_scores[k] for k in TAG_METRIC_KEYS}
+    results |= {k: tag_scores[k] for k in FAILURE_METRIC_KEYS if k in tag_scores}  # failures: outcome, phase
     if cfg.caption_metrics:
         results.update(caption_scores(dataset, predictions))
     answers = predict_tags(model, dataset, cfg.batch_size, off)

@@ -7,6 +7,12 @@ sentences of tasks with both object and color tags (Pick, Exchange, Pour) and ne
 needs every tag of the sentence's task right. The ground-truth task decides which tags apply, and the
 prediction is parsed for that task.
 
+Failed episodes (`schema.FAILURE_TAGS`): Outcome is whether the sentence says the episode failed exactly
+when it did (a success's outcome is implicit), over every sentence, and Failure counts the failure phase
+and result of the failed ones. Both are reported only where the evaluation holds a failure (in the truth
+or a prediction): without one the result is exactly the eight metrics of Table 4.2. All needs the outcome
+right too, and for a failure its phase and result.
+
 `TagAccuracy` wraps All in the project-wide caption-metric interface (`compute_score(gts, res)` and
 `__str__`, as in meshed-memory-transformer `evaluation/`).
 """
@@ -18,7 +24,7 @@ from collections.abc import Mapping, Sequence
 from enum import StrEnum
 
 from .inverse import parse
-from .schema import TASK_TAGS, Tag, Task, validate_tags
+from .schema import MISSING, Tag, is_failure, task_tags, validate_tags
 
 
 class TagMetric(StrEnum):
@@ -32,6 +38,11 @@ class TagMetric(StrEnum):
     QUANTITY = "quantity"
     OBJECT_COLOR = "object_color"
     ALL = "all"
+    OUTCOME = "outcome"  # only where the evaluation holds a failure
+    FAILURE = "failure"
+
+
+OUTCOME_METRICS = (TagMetric.OUTCOME, TagMetric.FAILURE)
 
 
 TAG_METRIC: dict[Tag, TagMetric] = {
@@ -47,6 +58,9 @@ TAG_METRIC: dict[Tag, TagMetric] = {
     Tag.COLOR1: TagMetric.COLOR,
     Tag.COLOR2: TagMetric.COLOR,
     Tag.QUANTITY: TagMetric.QUANTITY,
+    Tag.OUTCOME: TagMetric.OUTCOME,
+    Tag.FAILURE: TagMetric.FAILURE,
+    Tag.RESULT: TagMetric.FAILURE,
 }
 """Which per-tag metric counts each tag."""
 
@@ -59,14 +73,23 @@ def tag_correctness(prediction: str, ground_truth: Mapping[str, str]) -> dict[st
         ground_truth: The true tag set; its task decides which tags are compared.
 
     Returns:
-        Tag name -> whether the parsed value equals the true one, for the tags of the true task.
+        Tag name -> whether the parsed value equals the true one, for the tags of the true task (those
+        of a failure where the truth is one: outcome, phase and result included).
 
     Raises:
         ValueError: If `ground_truth` is not a valid tag set.
     """
+    return _compare(prediction, ground_truth)[0]
+
+
+def _compare(prediction: str, ground_truth: Mapping[str, str]) -> tuple[dict[str, bool], bool, bool]:
+    """(tag_correctness, whether the truth is a failure, whether the prediction says one)."""
     truth = validate_tags(dict(ground_truth))
     predicted = parse(prediction, truth["task"])
-    return {tag.value: predicted[tag.value] == truth[tag.value] for tag in TASK_TAGS[Task(truth["task"])]}
+    failed = is_failure(truth)
+    tags = task_tags(truth["task"], failed)
+    by_tag = {tag.value: predicted.get(tag.value, MISSING) == truth[tag.value] for tag in tags}
+    return by_tag, failed, is_failure(predicted)
 
 
 def tag_metrics(predictions: Sequence[str], ground_truth: Sequence[Mapping[str, str]]) -> dict:
@@ -78,8 +101,8 @@ def tag_metrics(predictions: Sequence[str], ground_truth: Sequence[Mapping[str, 
 
     Returns:
         `{metric: percentage (0-100) or None, ..., "n": number of sentences, "counts": {metric: number of
-        comparisons}, "correct": {metric: number correct}}` for every `TagMetric`; a metric with no
-        applicable comparison is None.
+        comparisons}, "correct": {metric: number correct}}` for every `TagMetric` (Outcome and Failure
+        only where a truth or a prediction is a failure); a metric with no applicable comparison is None.
 
     Raises:
         ValueError: If the lengths differ or a ground-truth tag set is invalid.
@@ -88,8 +111,12 @@ def tag_metrics(predictions: Sequence[str], ground_truth: Sequence[Mapping[str, 
         raise ValueError(f"{len(predictions)} predictions but {len(ground_truth)} ground-truth tag sets")
     counts: Counter[TagMetric] = Counter()
     correct: Counter[TagMetric] = Counter()
+    any_failure = False
     for prediction, truth in zip(predictions, ground_truth, strict=True):
-        by_tag = tag_correctness(prediction, truth)
+        by_tag, failed, said_failed = _compare(prediction, truth)
+        any_failure = any_failure or failed or said_failed
+        if not failed:  # a success's outcome is implicit: right unless the sentence says it failed
+            by_tag = by_tag | {Tag.OUTCOME.value: not said_failed}
         for tag, ok in by_tag.items():
             metric = TAG_METRIC[Tag(tag)]
             counts[metric] += 1
@@ -103,11 +130,18 @@ def tag_metrics(predictions: Sequence[str], ground_truth: Sequence[Mapping[str, 
             correct[TagMetric.OBJECT_COLOR] += all(object_color)
         counts[TagMetric.ALL] += 1
         correct[TagMetric.ALL] += all(by_tag.values())
-    result: dict = {m.value: (100.0 * correct[m] / counts[m] if counts[m] else None) for m in TagMetric}
+    metrics = [m for m in TagMetric if any_failure or m not in OUTCOME_METRICS]
+    result: dict = {m.value: (100.0 * correct[m] / counts[m] if counts[m] else None) for m in metrics}
     result["n"] = len(predictions)
-    result["counts"] = {m.value: counts[m] for m in TagMetric}
-    result["correct"] = {m.value: correct[m] for m in TagMetric}
+    result["counts"] = {m.value: counts[m] for m in metrics}
+    result["correct"] = {m.value: correct[m] for m in metrics}
     return result
+
+
+def _all_right(prediction: str, truth: Mapping[str, str]) -> bool:
+    """The All metric of one sentence: every tag right, the outcome too."""
+    by_tag, failed, said_failed = _compare(prediction, truth)
+    return all(by_tag.values()) and (failed or not said_failed)
 
 
 class TagAccuracy:
@@ -135,10 +169,7 @@ class TagAccuracy:
             raise ValueError(f"ids differ: missing predictions for {missing[:5]}, unknown ids {extra[:5]}")
         if not gts_tags:
             raise ValueError("no items to score")
-        per_item = [
-            float(all(tag_correctness(res[key][0] if res[key] else "", truth).values()))
-            for key, truth in gts_tags.items()
-        ]
+        per_item = [float(_all_right(res[key][0] if res[key] else "", truth)) for key, truth in gts_tags.items()]
         return sum(per_item) / len(per_item), per_item
 
     def __str__(self) -> str:

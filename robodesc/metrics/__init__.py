@@ -13,6 +13,8 @@ from robodesc.metrics.caption import (
     compute_caption_metrics,
 )
 from robodesc.metrics.tags import (
+    FAILURE_METRIC_KEYS,
+    FAILURE_METRIC_NAMES,
     TAG_METRIC_KEYS,
     TAG_METRIC_NAMES,
     compute_tag_metrics,
@@ -25,6 +27,8 @@ from robodesc.metrics.tags import (
 __all__ = [
     "METRIC_KEYS",
     "METRIC_NAMES",
+    "FAILURE_METRIC_KEYS",
+    "FAILURE_METRIC_NAMES",
     "TAG_METRIC_KEYS",
     "TAG_METRIC_NAMES",
     "Bleu",

@@ -11,9 +11,13 @@ import json
 from collections.abc import Sequence
 
 from dataset_builder.language import TagAccuracy, TagMetric, tag_correctness, tag_metrics
+from dataset_builder.language.metrics import OUTCOME_METRICS
 
-TAG_METRIC_KEYS: tuple[str, ...] = tuple(m.value for m in TagMetric)
+TAG_METRIC_KEYS: tuple[str, ...] = tuple(m.value for m in TagMetric if m not in OUTCOME_METRICS)
 """action, agent, direction, object, color, quantity, object_color, all (Table 4.2 order)."""
+
+FAILURE_METRIC_KEYS: tuple[str, ...] = tuple(m.value for m in OUTCOME_METRICS)
+"""outcome, failure: in a result only where the evaluation holds failure episodes (or sentences)."""
 
 TAG_METRIC_NAMES: dict[str, str] = {
     "action": "Action",
@@ -26,6 +30,8 @@ TAG_METRIC_NAMES: dict[str, str] = {
     "all": "All",
 }
 """Column headers of Table 4.2."""
+
+FAILURE_METRIC_NAMES: dict[str, str] = {"outcome": "Outcome", "failure": "Failure phase"}
 
 
 def parse_tags(tags: str | dict) -> dict[str, str]:
