@@ -105,7 +105,8 @@ def _record_slot(cfg: RecordConfig, slot: int, worlds, choices, summary: RecordS
 
     A success slot returns its first success. A failure slot (`RecordConfig.failure_slot`) gives every
     try a fault drawn from its seed and returns its first failure the simulator names; a success (the
-    fault did not matter) is retried, and returned as a success if it was the last try.
+    fault did not matter) is retried, and where no try fails the last success is returned, as the
+    success it is (episode language reads only the recorded poses, not the world's present state).
     """
     from dataset_builder.episode import run_episode
     from dataset_builder.faults import draw_fault
@@ -113,6 +114,7 @@ def _record_slot(cfg: RecordConfig, slot: int, worlds, choices, summary: RecordS
     tasks = cfg.task_list()
     task = tasks[slot % len(tasks)]  # the global slot decides: shards record the same episodes
     failure_slot = cfg.failure_slot(slot)
+    success = None
     for attempt in range(cfg.max_attempts):
         seed = cfg.slot_seed(slot, attempt)
         world = worlds.for_episode(task, seed, cfg.condition)
@@ -121,14 +123,17 @@ def _record_slot(cfg: RecordConfig, slot: int, worlds, choices, summary: RecordS
             world, task, seed, choices, record_every=CONTROL_HZ // cfg.fps, condition=cfg.condition, fault=fault
         )
         summary.attempts[task] += 1
-        if ep.success and (not failure_slot or attempt == cfg.max_attempts - 1):
-            return ep  # (a failure slot's last try: none of its faults mattered, a success)
+        if ep.success and not failure_slot:
+            return ep
         if ep.failure is not None:
             summary.failed[f"{task.value}/{ep.failure[0].value}"] += 1
             return ep
-        reason = "the fault did not make it fail" if ep.success else ep.reason
+        success = ep if ep.success else success
+        reason = "its fault did not make it fail" if ep.success else ep.reason
         summary.failures.append({"slot": slot, "task": task.value, "seed": seed, "reason": reason})
         logger.warning("slot %d %s seed %d retried: %s", slot, task.value, seed, reason)
+    if success is not None:  # a failure slot none of whose faults mattered: the success it is
+        return success
     summary.skipped.append(slot)
     return None
 
