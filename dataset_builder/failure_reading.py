@@ -1,5 +1,4 @@
-"""Whether and how an episode failed, read from the simulator: the phase it went wrong in, what became of
-the object.
+"""Whether and how an episode failed, read from the simulator: where it went wrong, what became of the object.
 
 While an episode with a fault runs, `Trace` keeps, at every control step, who holds the task's object
 (both fingers on it, `World.holds`) and where it is. `read_failure` reads the failure from that trace,
@@ -94,7 +93,9 @@ def read_failure(task: Task, impl, world, spec, trace: Trace, marks) -> tuple[Fa
     """
     if not trace.t:
         return None
-    mode = _twist(impl, world, spec, trace) if task is Task.TWIST else _lifted(task, world, spec, trace, marks)
+    mode = (
+        _twist(impl, world, spec, trace) if task is Task.TWIST else _lifted(task, world, spec, trace, marks)
+    )
     return mode if mode in FAILURE_MODES[task] else None
 
 
@@ -109,7 +110,9 @@ def _twist(impl, world, spec, trace: Trace) -> tuple[FailurePhase, Result] | Non
 
 def _lifted(task: Task, world, spec, trace: Trace, marks) -> tuple[FailurePhase, Result] | None:
     z0 = trace.pos[0][2]
-    lifted = [i for i, (h, p) in enumerate(zip(trace.holders, trace.pos, strict=True)) if h and p[2] - z0 > LIFT_MIN]
+    lifted = [
+        i for i, (h, p) in enumerate(zip(trace.holders, trace.pos, strict=True)) if h and p[2] - z0 > LIFT_MIN
+    ]
     body = world.body(trace.body)
     if not lifted:
         if task is Task.OPEN:  # the lid is still on the pan, or was knocked off it: only the first is named

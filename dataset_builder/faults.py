@@ -118,7 +118,9 @@ def draw_fault(task: Task | str, seed: int, kind: FaultKind | str | None = None)
     drawn = kinds[int(rng.integers(len(kinds)))]
     kind = drawn if kind is None else FaultKind(kind)
     if kind not in ranges:
-        raise ValueError(f"task {Task(task).value!r} has no fault {kind.value!r}; it has {[k.value for k in kinds]}")
+        raise ValueError(
+            f"task {Task(task).value!r} has no fault {kind.value!r}; it has {[k.value for k in kinds]}"
+        )
     lo, hi = ranges[kind]
     amount = float(rng.uniform(lo, hi))
     angle = float(rng.uniform(-np.pi, np.pi))

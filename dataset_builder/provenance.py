@@ -164,8 +164,11 @@ def _versions() -> dict[str, str]:
 
 
 def _record_config(cfg: RecordConfig) -> dict:
-    """The config as provenance keeps it; a recording without failures names no failure rate (its
-    provenance is byte for byte what it was before failures existed)."""
+    """The config as provenance keeps it.
+
+    A recording without failures names no failure rate: its provenance is byte for byte what it was
+    before failures existed.
+    """
     out = vars(cfg) | {"tasks_resolved": [t.value for t in cfg.task_list()]}
     if not out.get("failure_rate"):
         out.pop("failure_rate", None)

@@ -120,7 +120,13 @@ def _record_slot(cfg: RecordConfig, slot: int, worlds, choices, summary: RecordS
         world = worlds.for_episode(task, seed, cfg.condition)
         fault = draw_fault(task, seed) if failure_slot else None
         ep = run_episode(
-            world, task, seed, choices, record_every=CONTROL_HZ // cfg.fps, condition=cfg.condition, fault=fault
+            world,
+            task,
+            seed,
+            choices,
+            record_every=CONTROL_HZ // cfg.fps,
+            condition=cfg.condition,
+            fault=fault,
         )
         summary.attempts[task] += 1
         if ep.success and not failure_slot:

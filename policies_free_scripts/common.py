@@ -207,7 +207,6 @@ def faulty_grasp(fault, above: np.ndarray, grasp: np.ndarray) -> np.ndarray:
     return grasp
 
 
-
 def _quat(R: np.ndarray) -> np.ndarray:
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).reshape(-1))

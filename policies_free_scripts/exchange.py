@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataset_builder.faults import FaultKind
 from dataset_builder.language.schema import Agent
 from dataset_builder.language.steps import StepKind
-from dataset_builder.faults import FaultKind
 from policies_free_scripts.common import CLOSED, OPEN, Actions, Motion, grip_rotation, release_during
 from policies_free_scripts.pick import grasp_and_lift, grasp_height
 

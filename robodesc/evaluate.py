@@ -35,7 +35,13 @@ from robodesc.data import CaptionDataset, DataNeeds, DatasetConfig, EpisodeIndex
 from robodesc.data.episodes import JointSampling, parse_pairs
 from robodesc.data.vocab import tokenize
 from robodesc.evaluate_report import draw_figures, markdown_tables, write_predictions
-from robodesc.metrics import FAILURE_METRIC_KEYS, TAG_METRIC_KEYS, compute_tag_metrics, per_task_metrics, predicted_tag_accuracy
+from robodesc.metrics import (
+    FAILURE_METRIC_KEYS,
+    TAG_METRIC_KEYS,
+    compute_tag_metrics,
+    per_task_metrics,
+    predicted_tag_accuracy,
+)
 from robodesc.models import MODELS, RobodescModel
 from robodesc.models.pretrained import CHECKPOINT_FORMAT_KEY, read_checkpoint_config
 from robodesc.predict import predict, predict_tags

@@ -26,9 +26,9 @@ from typing import NamedTuple
 from .lexicon import (
     ACTION_BASES,
     ACTION_VERBS,
-    ATTEMPT_VERBS,
     AGENT_NOUNS,
     AGENT_SIDES,
+    ATTEMPT_VERBS,
     BOWL_BY_PARTS,
     BOWL_NOUN,
     BOWL_SHAPES,
@@ -106,7 +106,9 @@ _TASKS: dict[str, Task] = {t.value: t for t in Task}
 @functools.cache
 def _plan(task: Task, failed: bool = False) -> tuple[tuple[str, tuple[str, ...]], ...]:
     """(tag name, admissible values) for each tag of a task's successes (or failures) but the action."""
-    return tuple((tag.value, tag_values(task, tag)) for tag in task_tags(task, failed) if tag is not Tag.ACTION)
+    return tuple(
+        (tag.value, tag_values(task, tag)) for tag in task_tags(task, failed) if tag is not Tag.ACTION
+    )
 
 
 class Mention(NamedTuple):

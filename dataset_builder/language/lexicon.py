@@ -51,18 +51,27 @@ outcome "failed"."""
 
 _P, _X = FailurePhase, Result
 FAILURE_TERMS: dict[tuple[str, str], tuple[str, ...]] = {
-    (_P.GRASP.value, _X.IN_PLACE.value): ("missed it and it stayed in place", "failed to grasp it and it stayed in place"),
-    (_P.GRASP.value, _X.PUSHED.value): ("pushed it aside instead of grasping it", "missed it and pushed it aside"),
+    (_P.GRASP.value, _X.IN_PLACE.value): (
+        "missed it and it stayed in place",
+        "failed to grasp it and it stayed in place",
+    ),
+    (_P.GRASP.value, _X.PUSHED.value): (
+        "pushed it aside instead of grasping it",
+        "missed it and pushed it aside",
+    ),
     (_P.GRASP.value, _X.KNOCKED_OVER.value): ("knocked it over", "tipped it over"),
     (_P.CARRY.value, _X.DROPPED.value): ("dropped it", "let it fall onto the table"),
-    (_P.CARRY.value, _X.ON_PAN.value): ("dropped it back onto the saucepan", "let it fall back onto the saucepan"),
+    (_P.CARRY.value, _X.ON_PAN.value): (
+        "dropped it back onto the saucepan",
+        "let it fall back onto the saucepan",
+    ),
     (_P.HANDOVER.value, _X.DROPPED.value): ("dropped it during the handover", "it fell during the handover"),
     (_P.RELEASE.value, _X.ON_PAN.value): ("let go of it on the saucepan", "released it onto the saucepan"),
     (_P.TWIST.value, _X.IN_PLACE.value): ("turned it too little", "stopped turning it too soon"),
     (_P.POUR.value, _X.DROPPED.value): ("dropped it while pouring", "let it fall while pouring"),
     (_P.POUR.value, _X.SPILLED.value): ("spilled it beside the bowl", "spilled it next to the bowl"),
     (_P.POUR.value, _X.NOT_POURED.value): ("tilted it too little", "did not tilt it far enough"),
-}  # fmt: skip
+}
 """(failure phase, result) -> the clause after "but" that says what went wrong and what became of the
 object. Each names its pair alone: the inverse engine reads both tags from it."""
 

@@ -169,7 +169,9 @@ class TagAccuracy:
             raise ValueError(f"ids differ: missing predictions for {missing[:5]}, unknown ids {extra[:5]}")
         if not gts_tags:
             raise ValueError("no items to score")
-        per_item = [float(_all_right(res[key][0] if res[key] else "", truth)) for key, truth in gts_tags.items()]
+        per_item = [
+            float(_all_right(res[key][0] if res[key] else "", truth)) for key, truth in gts_tags.items()
+        ]
         return sum(per_item) / len(per_item), per_item
 
     def __str__(self) -> str:

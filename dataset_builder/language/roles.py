@@ -9,6 +9,10 @@ never over which (task, object) pairs happened to be recorded together.
 open (`<object>`, `<loc>`, ...; structure, verbs and determiners kept); `realize` fills those slots from a
 tag set with each value's canonical words (the word maps are the template engine's, shared by every task).
 `parse(realize(delexicalize(s, tags), tags)) == tags` for every sentence the engine writes (tested).
+
+Failed episodes (`schema.FAILURE_TAGS`) add three roles, the same for every task: the outcome (success
+or failed, a success's implicit), the failure phase and what became of the object (`OUTCOME_ROLES`).
+Their sentences are the failure structures, whose `<fail>` slot the phase and result fill.
 """
 
 from __future__ import annotations
@@ -19,8 +23,18 @@ from collections.abc import Mapping
 from enum import StrEnum
 
 from .lexicon import AGENT_SIDES
-from .schema import Tag, Task, tag_values
-from .templates import slot_options, slots, structures
+from .schema import (
+    FAILURE_MODES,
+    FAILURE_TAGS,
+    FailurePhase,
+    Outcome,
+    Result,
+    Tag,
+    Task,
+    is_failure,
+    tag_values,
+)
+from .templates import slot_options, slots, structures_of
 
 
 class Role(StrEnum):
@@ -35,9 +49,14 @@ class Role(StrEnum):
     TARGET_COLOR = "target_color"
     DIRECTION = "direction"
     QUANTITY = "quantity"
+    OUTCOME = "outcome"  # success or failed, for every task
+    FAILURE = "failure"  # the phase a failure went wrong in
+    RESULT = "result"  # what became of the object
 
 
 ROLES = tuple(Role)  # a fixed order: the columns of a model's role targets
+OUTCOME_ROLES = (Role.OUTCOME, Role.FAILURE, Role.RESULT)
+TAG_ROLES = tuple(r for r in ROLES if r not in OUTCOME_ROLES)  # Table 4.1's roles
 
 # The tag of each role, per task (a role a task lacks is absent).
 ROLE_TAGS: dict[Task, dict[Role, Tag]] = {
@@ -75,10 +94,19 @@ ROLE_TAGS: dict[Task, dict[Role, Tag]] = {
 }
 
 
+_OUTCOME_VALUES = {
+    Role.OUTCOME: tuple(o.value for o in Outcome),
+    Role.FAILURE: tuple(p.value for p in FailurePhase),
+    Role.RESULT: tuple(r.value for r in Result),
+}
+
+
 @functools.cache
 def role_values(role: Role | str) -> tuple[str, ...]:
     """Every value a role takes in some task, in schema order (the classes of a model's role head)."""
     role = Role(role)
+    if role in _OUTCOME_VALUES:
+        return _OUTCOME_VALUES[role]
     values: dict[str, None] = {}
     for task, tags in ROLE_TAGS.items():
         if role in tags:
@@ -90,27 +118,48 @@ def role_values(role: Role | str) -> tuple[str, ...]:
 def admissible(task: Task | str, role: Role | str) -> tuple[str, ...]:
     """The values the schema admits for `role` in `task` (empty if the task lacks the role)."""
     task, role = Task(task), Role(role)
+    if role is Role.OUTCOME:
+        return _OUTCOME_VALUES[role]
+    if role in (Role.FAILURE, Role.RESULT):
+        return tag_values(task, Tag(role.value))
     tag = ROLE_TAGS[task].get(role)
     return () if tag is None else tag_values(task, tag)
 
 
 def roles_of(tags: Mapping[str, str]) -> dict[Role, str]:
-    """`{role: value}` of a tag set."""
-    return {role: tags[tag.value] for role, tag in ROLE_TAGS[Task(tags["task"])].items()}
+    """`{role: value}` of a tag set (with its outcome; a failure's phase and result)."""
+    out = {role: tags[tag.value] for role, tag in ROLE_TAGS[Task(tags["task"])].items() if tag.value in tags}
+    out[Role.OUTCOME] = Outcome.FAILED.value if is_failure(tags) else Outcome.SUCCESS.value
+    if is_failure(tags):
+        out[Role.FAILURE], out[Role.RESULT] = tags[Tag.FAILURE.value], tags[Tag.RESULT.value]
+    return out
 
 
 def tags_of(task: Task | str, roles: Mapping[Role | str, str]) -> dict[str, str]:
-    """The tag set of `task` whose roles have the values `roles` (extra roles are ignored)."""
+    """The tag set of `task` whose roles have the values `roles` (extra roles are ignored).
+
+    With the outcome "failed" it is a failure's tag set; a phase and result that the task cannot show
+    together take the phase's first result (the role heads pick them one by one).
+    """
     task = Task(task)
+    failed = roles.get(Role.OUTCOME, roles.get(Role.OUTCOME.value)) == Outcome.FAILED.value
+    kept = set(FAILURE_TAGS[task]) if failed else None
     tags = {"task": task.value}
     for role, tag in ROLE_TAGS[task].items():
-        tags[tag.value] = task.value if role is Role.ACTION else roles[role]
+        if kept is None or tag in kept:
+            tags[tag.value] = task.value if role is Role.ACTION else roles[role]
+    if failed:
+        phase, result = (roles.get(r, roles.get(r.value)) for r in (Role.FAILURE, Role.RESULT))
+        modes = [(p.value, x.value) for p, x in FAILURE_MODES[task]]
+        if (phase, result) not in modes:
+            phase, result = next((m for m in modes if m[0] == phase), modes[0])
+        tags |= {Tag.OUTCOME.value: Outcome.FAILED.value, Tag.FAILURE.value: phase, Tag.RESULT.value: result}
     return tags
 
 
 # ------------------------------------------------------------------------------------ open sentences
 _VALUE_SLOTS = frozenset(("agent", "agent1", "agent2", "color", "color1", "object", "object1"))
-_VALUE_SLOTS |= {"bowl", "loc", "dir", "quantity"}
+_VALUE_SLOTS |= {"bowl", "loc", "dir", "quantity", "fail"}
 _AGENT_SLOTS = frozenset(("agent", "agent1", "agent2"))
 _TOKEN = re.compile(r"<(\w+)>")
 
@@ -147,7 +196,7 @@ def delexicalize(sentence: str, tags: Mapping[str, str]) -> str:
         ValueError: No structure of the task writes `sentence` for `tags`.
     """
     text = re.sub(r"\ban\b", "a", sentence.strip().lower())
-    for structure in structures(tags["task"]):
+    for structure in structures_of(tags):
         m = _pattern(structure, tags).fullmatch(text)
         if m is None:
             continue

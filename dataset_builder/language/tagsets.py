@@ -127,7 +127,12 @@ def failure_tag_sets(task: str) -> Iterator[dict[str, str]]:
         if task is Task.EXCHANGE and out[Tag.AGENT1.value] == out[Tag.AGENT2.value]:
             continue
         for phase, result in FAILURE_MODES[task]:
-            yield {**out, Tag.OUTCOME.value: "failed", Tag.FAILURE.value: phase.value, Tag.RESULT.value: result.value}
+            yield {
+                **out,
+                Tag.OUTCOME.value: "failed",
+                Tag.FAILURE.value: phase.value,
+                Tag.RESULT.value: result.value,
+            }
 
 
 def sample_tags(task: str, rng: random.Random) -> dict[str, str]:

@@ -26,9 +26,9 @@ from .failure_structures import FAILURE_STRUCTURES
 from .lexicon import (
     ACTION_BASES,
     ACTION_VERBS,
-    ATTEMPT_VERBS,
     AGENT_NOUNS,
     AGENT_SIDES,
+    ATTEMPT_VERBS,
     BOWL_NOUN,
     BOWL_SHAPES,
     BOWL_SIZES,
@@ -317,7 +317,11 @@ def _one_tag_changes(task: str, failed: bool = False) -> Iterator[dict[str, str]
     base = next(failure_tag_sets(task) if failed else all_tag_sets(task))
     yield base
     if failed:
-        yield from (t for t in failure_tag_sets(task) if all(t[k] == base[k] for k in base if k not in ("failure", "result")))
+        yield from (
+            t
+            for t in failure_tag_sets(task)
+            if all(t[k] == base[k] for k in base if k not in ("failure", "result"))
+        )
     for tag in task_tags(task, failed):
         if tag.value in ("failure", "result"):
             continue

@@ -72,6 +72,4 @@ class ExchangeTask(TaskBase):
         return True, "handed over and held by the receiver"
 
     def raw_tags(self, world, spec: ExchangeSpec) -> dict[str, str]:
-        return (
-            {"agent1": spec.giver, "agent2": spec.receiver, "color": spec.color, "object": spec.object}
-        )
+        return {"agent1": spec.giver, "agent2": spec.receiver, "color": spec.color, "object": spec.object}

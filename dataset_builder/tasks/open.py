@@ -127,4 +127,4 @@ class OpenTask(TaskBase):
 
     def raw_tags(self, world, spec: OpenSpec) -> dict[str, str]:
         side, _, _ = measured_side(world)
-        return ({"agent": spec.agent, "object": Lid.SAUCEPAN_LID, "direction": side})
+        return {"agent": spec.agent, "object": Lid.SAUCEPAN_LID, "direction": side}

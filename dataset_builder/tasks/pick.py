@@ -66,6 +66,4 @@ class PickTask(TaskBase):
         return True, "lifted and held"
 
     def raw_tags(self, world, spec: PickSpec) -> dict[str, str]:
-        return (
-            {"agent": spec.agent, "color": spec.color, "object": spec.object, "direction": spec.location}
-        )
+        return {"agent": spec.agent, "color": spec.color, "object": spec.object, "direction": spec.location}

@@ -259,17 +259,15 @@ class PourTask(TaskBase):
 
     def raw_tags(self, world, spec: PourSpec) -> dict[str, str]:
         q = quantity(particle_counts(world, spec))
-        return (
-            {
-                "agent": spec.agent,
-                "color1": spec.color,
-                "object1": spec.object,
-                "color2": spec.bowl_color,
-                "object2": spec.bowl,
-                "direction": locate(world.pose(spec.bowl_body)[0]),
-                "quantity": q,
-            }
-        )
+        return {
+            "agent": spec.agent,
+            "color1": spec.color,
+            "object1": spec.object,
+            "color2": spec.bowl_color,
+            "object2": spec.bowl,
+            "direction": locate(world.pose(spec.bowl_body)[0]),
+            "quantity": q,
+        }
 
     def debug(self, world, spec):
         return particle_counts(world, spec)

@@ -116,4 +116,4 @@ class TwistTask(TaskBase):
         )
 
     def raw_tags(self, world, spec: TwistSpec) -> dict[str, str]:
-        return ({"agent": spec.agent, "object": Lid.JAR_LID})
+        return {"agent": spec.agent, "object": Lid.JAR_LID}

@@ -13,7 +13,7 @@ import pytest
 from dataset_builder.faults import FAULT_RANGES, FaultKind, draw_fault
 from dataset_builder.language.schema import FailurePhase, Result, Task
 from dataset_builder.provenance import _record_config, comparable_settings
-from dataset_builder.record import RecordConfig, RecordError, main
+from dataset_builder.record import RecordConfig, main
 from dataset_builder.recorder import RecordSummary, _record_slot
 
 

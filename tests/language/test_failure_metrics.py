@@ -1,11 +1,11 @@
-"""Tag metrics with failed episodes: Outcome and Failure appear, All needs them; without failures, nothing changes."""
+"""Tag metrics with failed episodes: Outcome and Failure appear, All needs them; else nothing changes."""
 
 from __future__ import annotations
 
 import pytest
+from tag_examples import EXCHANGE, PICK
 
 from dataset_builder.language import TagAccuracy, generate, tag_metrics
-from tag_examples import EXCHANGE, PICK
 
 PICK_DROPPED = {**PICK, "outcome": "failed", "failure": "carry", "result": "dropped"}
 EXCHANGE_HANDOVER = {**EXCHANGE, "outcome": "failed", "failure": "handover", "result": "dropped"}

@@ -3,7 +3,8 @@
 Twist and Open failures are enumerated exhaustively (every tag set x structure x slot-option product);
 Pick and Exchange cycle the slot options in mixed radix over every tag set x structure (as
 tests/language/test_roundtrip.py does for successes), Pour over every `POUR_STRIDE`-th tag set (90,720
-of them), and `test_every_failure_option_is_used` checks that the cycling reaches every synonym. Success sentences keep their words: no failure word is in them.
+of them), and `test_every_failure_option_is_used` checks that the cycling reaches every synonym.
+Success sentences keep their words: no failure word is in them.
 """
 
 from __future__ import annotations
@@ -80,7 +81,9 @@ def test_the_issue_example_and_its_tags() -> None:
         "direction": "front", "outcome": "failed", "failure": "carry", "result": "dropped",
     }  # fmt: skip
     canonical = generate(tags, seed=0).canonical
-    assert canonical == "The left robot tried to pick up the red mug from the front of the table but dropped it."
+    assert (
+        canonical == "The left robot tried to pick up the red mug from the front of the table but dropped it."
+    )
     assert parse(canonical) == tags
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -132,6 +133,9 @@ class CaptionerConfig(RegionGrid, ModelConfig):
     relight: bool = True
     # Width of each crop's encoding
     crop_dim: int = 128
+    # Role heads for the outcome, failure phase and result too (set when the training data holds failure
+    # episodes, `--failure_rate`; checkpoints of data without failures have none)
+    outcome_roles: bool = False
 
     PRESETS: ClassVar[dict[str, dict[str, object]]] = {
         "cpu": {},
@@ -179,8 +183,16 @@ class CaptionerConfig(RegionGrid, ModelConfig):
         self.check_positive_ints("crop_dim")
 
     def for_training_data(self, vocab_size: int, tags: Sequence[str]) -> CaptionerConfig:
-        """This config with the vocabulary's size (the role heads' classes come from the schema)."""
-        return dataclasses.replace(self, vocab_size=vocab_size)
+        """This config with the vocabulary's size (the role heads' classes come from the schema).
+
+        The outcome roles (`outcome_roles`) are added where a training episode failed.
+        """
+        from dataset_builder.language.schema import is_failure
+
+        failures = self.outcome_roles or any(
+            is_failure(json.loads(t) if isinstance(t, str) else t) for t in tags
+        )
+        return dataclasses.replace(self, vocab_size=vocab_size, outcome_roles=failures)
 
     @property
     def label(self) -> str:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from dataset_builder.language.roles import ROLES, Role, admissible, role_values
+from dataset_builder.language.roles import OUTCOME_ROLES, ROLES, TAG_ROLES, Role, admissible, role_values
 from dataset_builder.language.schema import Task
 
 ACTIONS = tuple(t.value for t in Task)  # order of the action role's values
@@ -112,17 +112,19 @@ class RoleHeads(nn.Module):
         geometry_dim: Size of the event geometry standardised here (0: none).
         hidden: Width of the trunk's hidden layer.
         dropout: Dropout before every classifier.
+        outcome: Heads for the outcome, failure phase and result too (`OUTCOME_ROLES`, from the trunk).
     """
 
     def __init__(self, trunk_dim: int, crop_dim: int = 128, crops: bool = True, geometry_dim: int = 0,
-                 hidden: int = 128, dropout: float = 0.1) -> None:  # fmt: skip
+                 hidden: int = 128, dropout: float = 0.1, outcome: bool = False) -> None:  # fmt: skip
         super().__init__()
+        self.roles = TAG_ROLES + (OUTCOME_ROLES if outcome else ())
         self.held = CropEncoder(out_dim=crop_dim) if crops else None
         self.target = CropEncoder(out_dim=crop_dim) if crops else None
         self.trunk = nn.Sequential(nn.Linear(trunk_dim, hidden), nn.ReLU(), nn.Dropout(dropout))
         self.drop = nn.Dropout(dropout)
         self.heads = nn.ModuleDict()
-        for role in ROLES:
+        for role in self.roles:
             width = crop_dim if crops and role in HELD_ROLES + TARGET_ROLES else hidden
             self.heads[role.value] = nn.Linear(width, len(role_values(role)))
         for role, mask in admissible_masks().items():
@@ -158,7 +160,7 @@ class RoleHeads(nn.Module):
             h = self.drop(self.held(held))  # (B, crop_dim)
             t = self.drop(self.target(target))  # (B, crop_dim)
             feats = dict.fromkeys(HELD_ROLES, h) | dict.fromkeys(TARGET_ROLES, t)
-        return {r: self.heads[r.value](feats.get(r, z)) for r in ROLES}
+        return {r: self.heads[r.value](feats.get(r, z)) for r in self.roles}
 
     def masked(self, logits: dict[Role, Tensor], action: Tensor) -> dict[Role, Tensor]:
         """Logits with each example's inadmissible values at -inf, for actions `action` (B,) (ids in ACTIONS).
@@ -184,7 +186,8 @@ class RoleHeads(nn.Module):
         action = targets[:, ROLES.index(Role.ACTION)]
         masked = self.masked(logits, action)
         total, parts, n = logits[Role.ACTION].new_zeros(()), {}, 0
-        for j, role in enumerate(ROLES):
+        for role in self.roles:
+            j = ROLES.index(role)
             keep = targets[:, j] >= 0
             if not keep.any():
                 continue

@@ -20,7 +20,7 @@ from robodesc.constants import BATCH_ROLES, BATCH_TOKENS
 from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
 from robodesc.models.base import RobodescModel
 from robodesc.models.captioner.configuration_captioner import CaptionerConfig
-from robodesc.models.captioner.grounded import ACTIONS, ROLES, role_values
+from robodesc.models.captioner.grounded import ACTIONS, role_values
 from robodesc.models.captioner.network import Captioner, EncoderMemory
 from robodesc.models.generation import check_batch_keys
 
@@ -127,11 +127,11 @@ class CaptionerModel(RobodescModel):
         logits = self.model.role_logits(batch, self.model.encode(batch))
         action = logits[Role.ACTION].argmax(dim=-1)  # (B,)
         masked = self.model.roles.masked(logits, action)
-        picks = {r: masked[r].argmax(dim=-1).tolist() for r in ROLES}
+        picks = {r: masked[r].argmax(dim=-1).tolist() for r in self.model.roles.roles}
         out = []
         for b, a in enumerate(action.tolist()):
             row = {"action": ACTIONS[a]}
-            for r in ROLES:
+            for r in self.model.roles.roles:
                 if r is not Role.ACTION and bool(torch.isfinite(masked[r][b]).any()):
                     row[r.value] = role_values(r)[picks[r][b]]
             if Role.RECEIVER.value in row:  # the robot handed the object is the other one

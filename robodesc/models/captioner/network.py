@@ -94,6 +94,7 @@ class Captioner(nn.Module):
                 crops=config.uses_crops,
                 geometry_dim=geometry_dim,
                 dropout=config.dropout,
+                outcome=config.outcome_roles,
             )
             if config.grounded
             else None
