@@ -9,6 +9,7 @@ recorded.
 
     never lifted (held LIFT_MIN above its rest)  -> grasp: in place / pushed aside / knocked over
     lifted, held by no one at the end            -> the step it fell in: carry / handover / release / pour
+                                                    (Exchange: loose in the receiver's open hand)
     Pour, held to the end                        -> pour: spilled (beside the bowl) / not poured
     Twist, lid turned too little                 -> twist (the lid was held) or grasp (it never was)
 """
@@ -137,6 +138,9 @@ def _lifted(task: Task, world, spec, trace: Trace, marks) -> tuple[FailurePhase,
         result = X.ON_PAN if on_pan else X.DROPPED if on_table else None
     elif task is Task.POUR:
         result = X.DROPPED
+    elif task is Task.EXCHANGE and not on_table:  # resting in the receiver's hand, in no grasp
+        loose = world.contacts(world.arms[spec.receiver].gripper_geoms, body.geoms) > 0
+        result = X.LOOSE if loose else None
     else:
         result = X.DROPPED if on_table else None
     return None if phase is None or result is None else (phase, result)

@@ -43,14 +43,14 @@ def grasp_and_lift(
     above = np.array([pos[0], pos[1], top + 0.10])
     yield from mo.to_pose(side, above, R, 40)
     grasp = np.array([pos[0], pos[1], top - depth])
-    if mo.fault is not None:
-        grasp = faulty_grasp(mo.fault, above, grasp)
+    lowered = grasp if mo.fault is None else faulty_grasp(mo.fault, above, grasp)
     mo.begin(StepKind.LOWER, side)
-    yield from mo.to_pose(side, grasp, R, 25)
+    yield from mo.to_pose(side, lowered, R, 25)
     mo.begin(StepKind.GRASP, side)
     yield from mo.grip(side, CLOSED, 15)
     mo.begin(StepKind.LIFT, side)
-    yield from mo.to_pose(side, grasp + (0, 0, lift), R, 30)
+    # straight up from where the fingers closed, to the planned height (an early close lifts no higher)
+    yield from mo.to_pose(side, [lowered[0], lowered[1], grasp[2] + lift], R, 30)
 
 
 def expert(world, spec, steps=None, fault=None) -> Actions:

@@ -66,6 +66,10 @@ FAILURE_TERMS: dict[tuple[str, str], tuple[str, ...]] = {
         "let it fall back onto the saucepan",
     ),
     (_P.HANDOVER.value, _X.DROPPED.value): ("dropped it during the handover", "it fell during the handover"),
+    (_P.HANDOVER.value, _X.LOOSE.value): (
+        "it was never grasped and lay loose in the other gripper",
+        "it ended up loose in the other gripper",
+    ),
     (_P.RELEASE.value, _X.ON_PAN.value): ("let go of it on the saucepan", "released it onto the saucepan"),
     (_P.TWIST.value, _X.IN_PLACE.value): ("turned it too little", "stopped turning it too soon"),
     (_P.POUR.value, _X.DROPPED.value): ("dropped it while pouring", "let it fall while pouring"),

@@ -140,6 +140,7 @@ class Result(str, Enum):
     PUSHED = "pushed aside"
     KNOCKED_OVER = "knocked over"
     DROPPED = "dropped"
+    LOOSE = "loose in the gripper"  # Exchange: resting in the receiver's open hand, never grasped
     ON_PAN = "on the saucepan"
     SPILLED = "spilled"
     NOT_POURED = "not poured"
@@ -173,6 +174,7 @@ FAILURE_MODES: dict[Task, tuple[tuple[FailurePhase, Result], ...]] = {
         (P.GRASP, X.KNOCKED_OVER),
         (P.CARRY, X.DROPPED),
         (P.HANDOVER, X.DROPPED),
+        (P.HANDOVER, X.LOOSE),
     ),
     Task.TWIST: ((P.GRASP, X.IN_PLACE), (P.TWIST, X.IN_PLACE)),
     Task.OPEN: ((P.GRASP, X.IN_PLACE), (P.CARRY, X.DROPPED), (P.CARRY, X.ON_PAN), (P.RELEASE, X.ON_PAN)),
