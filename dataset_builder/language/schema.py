@@ -10,6 +10,11 @@ Conventions of the world:
 - Table locations are named from the robots' point of view: "front" is the part of the table away from
   the robots (+x), "back" the part near them (-x); "left" is +y, "right" is -y. Corners combine them as
   "top" (front) / "bottom" (back) with "left"/"right", e.g. "top right" = front-right.
+
+Failed episodes (`--failure_rate`, docs/failures.md) have tags of their own, `FAILURE_TAGS`: the task's
+without what only a success measures, plus `outcome` ("failed"), `failure` (the phase it went wrong in)
+and `result` (what became of the object), one of the task's `FAILURE_MODES`. A tag set without
+`outcome` is a success: every recording without failures has exactly the tags it always had.
 """
 
 from __future__ import annotations
