@@ -25,23 +25,12 @@ from pathlib import Path
 import draccus
 import numpy as np
 import torch
-import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
 from dataset_builder.cli import cli_main
-from robodesc.constants import (
-    BATCH_GEOMETRY,
-    BATCH_HELD,
-    BATCH_IMAGES,
-    BATCH_JOINTS,
-    BATCH_REGIONS,
-    BATCH_TARGET,
-    BATCH_WHITE,
-)
-from robodesc.data import DatasetConfig, EpisodeIndex, JointSampling, resample_joints
-from robodesc.data.grounding import example_grounding
+from robodesc.data import DatasetConfig, EpisodeIndex, JointSampling
 from robodesc.evaluate import CheckpointError, load_checkpoint
-from robodesc.models import RobodescModel
+from robodesc.inference import caption_batch, make_inputs
 
 logger = logging.getLogger(__name__)
 
@@ -174,44 +163,6 @@ def read_image(path: str | Path) -> Tensor:
         return torch.from_numpy(np.asarray(img.convert("RGB")).copy()).permute(2, 0, 1)
 
 
-def make_inputs(
-    model: RobodescModel, frames: Tensor | None, joints: Tensor, sampling: JointSampling, fps: float
-) -> dict:
-    """A batch of one example for ``model`` from raw frames (2, 3, H, W) uint8 and a (T, D) trace.
-
-    Frozen-backbone regions are computed here and rounded through float16, as the dataset cache stores them;
-    a grounded model's grounding (``robodesc.data.grounding``) is computed from the trace and start frame.
-    """
-    cfg = model.config
-    batch = {BATCH_JOINTS: resample_joints(joints, cfg.n_joint_steps, sampling)[None]}  # (1, T, D)
-    if (BATCH_REGIONS in cfg.input_keys or BATCH_IMAGES in cfg.input_keys) and frames is None:
-        raise ValueError(f"The model reads images ({cfg.input_keys}): give --start_image and --end_image.")
-    if getattr(cfg, "cartesian_trace", False):
-        size = int(frames.shape[-1]) if frames is not None else 128
-        g = example_grounding(joints, None if frames is None else frames[0], fps, size)
-        cart = resample_joints(g["cartesian"], cfg.n_joint_steps, sampling)
-        batch[BATCH_JOINTS] = torch.cat([batch[BATCH_JOINTS], cart[None]], dim=2)  # (1, T, 28)
-        batch[BATCH_GEOMETRY] = g["geometry"][None]
-        if BATCH_HELD in cfg.input_keys:
-            batch[BATCH_HELD], batch[BATCH_TARGET] = g["held"][None], g["target"][None]
-            batch[BATCH_WHITE] = g["white"][None]
-    if BATCH_REGIONS in cfg.input_keys:
-        from robodesc.models.backbones import EfficientNetLite0Regions
-
-        net = EfficientNetLite0Regions(image_size=cfg.efficientnet_image_size)
-        regions = net.extract(frames).half().float()  # (2, 25, 1280)
-        batch[BATCH_REGIONS] = regions.reshape(1, -1, regions.shape[-1])  # (1, 50, 1280)
-    if BATCH_IMAGES in cfg.input_keys:
-        images = frames.float()
-        if images.shape[-2:] != (cfg.image_size, cfg.image_size):
-            images = F.interpolate(
-                images, size=(cfg.image_size, cfg.image_size), mode="bilinear", antialias=True
-            )
-            images = images.round().clamp(0, 255)
-        batch[BATCH_IMAGES] = (images / 255.0)[None]  # (1, 2, 3, S, S)
-    return batch
-
-
 def describe(cfg: DescribeConfig) -> Description:
     """Describe the episode (or files) ``cfg`` names.
 
@@ -241,13 +192,13 @@ def describe(cfg: DescribeConfig) -> Description:
         if cfg.start_image is not None and cfg.end_image is not None:
             frames = torch.stack([read_image(cfg.start_image), read_image(cfg.end_image)])
     batch = {k: v.to(cfg.device) for k, v in make_inputs(model, frames, joints, sampling, fps).items()}
-    gen = model.generate_ids(batch, strategy=cfg.strategy, beam_size=cfg.beam_size)
+    captions = caption_batch(model, batch, strategy=cfg.strategy, beam_size=cfg.beam_size)
     torch.manual_seed(cfg.seed)
-    sfp = model.stochastic_forward(batch, n_passes=cfg.n_passes, tokens=gen.tokens)
+    sfp = model.stochastic_forward(batch, n_passes=cfg.n_passes, tokens=captions.tokens)
     n = int(sfp.mask[0].sum())
     return Description(
-        sentence=model.finish_sentences([model.vocab.decode(gen.tokens[0].tolist())], batch)[0],
-        words=[model.vocab.word_of(int(t)) for t in gen.tokens[0, :n]],
+        sentence=captions.sentences[0],
+        words=[model.vocab.word_of(int(t)) for t in captions.tokens[0, :n]],
         confidence=sfp.mean_prob[0, :n].tolist(),
         std=sfp.var_prob[0, :n].sqrt().tolist(),
         reference=reference,

@@ -2,8 +2,7 @@
 
 ``EpisodeIndex`` reads everything that is small once (``meta/episodes``, the per-episode string features and
 the whole ``observation.state`` column, straight from the parquet without touching the videos) and decodes
-the two frames of an episode only on request, as two separate video lookups (lerobot's pyav decoder, given
-several timestamps in one call, seeks to the first and decodes every frame up to the last).
+only the two frames of an episode, on request (``robodesc.data.video``).
 
 Example:
     >>> index = EpisodeIndex.load(DatasetConfig(root="data/robodesc"))  # doctest: +SKIP
@@ -15,7 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from torch import Tensor
 
 from dataset_builder.dataset_files import missing_files_message
 from dataset_builder.features import CAPTIONS, LANGUAGE_PERSISTENT, OBS_IMAGE, OBS_STATE, SEED, TAGS
+from robodesc.data.video import default_backend
 
 logger = logging.getLogger(__name__)
 
@@ -56,7 +56,7 @@ class DatasetConfig:
         repo_id: Hub dataset id; with ``root`` unset, loaded from ``$HF_LEROBOT_HOME/<repo_id>`` or the Hub.
         episodes: Episode indices to use; None means all.
         revision: Hub revision (branch, tag or commit) for ``repo_id``.
-        video_backend: lerobot video decoder, "pyav" (always available) or "torchcodec".
+        video_backend: Video decoder, "torchcodec" (the default where installed) or "pyav" (always there).
         cache_dir: Folder of the frozen-backbone feature cache; default ``<root>/cache/robodesc``.
     """
 
@@ -68,8 +68,8 @@ class DatasetConfig:
     episodes: list[int] | None = None
     # Hub revision of `repo_id`.
     revision: str | None = None
-    # Video decoding backend: "pyav" or "torchcodec".
-    video_backend: str = "pyav"
+    # Video decoding backend: "torchcodec" (default where installed) or "pyav".
+    video_backend: str = field(default_factory=default_backend)
     # Feature cache folder (default: <root>/cache/robodesc).
     cache_dir: str | None = None
 
@@ -139,14 +139,17 @@ class EpisodeIndex:
         seeds: The seed that regenerates each episode (``episode.seed``).
     """
 
-    def __init__(self, config: DatasetConfig, dataset: object) -> None:
+    def __init__(
+        self, config: DatasetConfig, dataset: object, required: tuple[str, ...] = REQUIRED_FEATURES
+    ) -> None:
         self.config = config
         self._ds = dataset
+        self._required = required
         meta = dataset.meta
         self.root = Path(dataset.root)
         self.fps = int(meta.fps)
         self.features = dict(meta.features)
-        _check_features(self.features, config.name)
+        _check_features(self.features, config.name, required)
         episodes = meta.episodes
         total = len(episodes)
         wanted = list(range(total)) if config.episodes is None else list(config.episodes)
@@ -174,11 +177,13 @@ class EpisodeIndex:
         self._states = torch.from_numpy(states)
         self._timestamps = table.column("timestamp").to_numpy()
         first_rows = self._starts.tolist()
-        self.tags: list[str] = [table.column(TAGS)[r].as_py() for r in first_rows]
-        seeds = table.column(SEED).to_numpy()
+        names = table.column_names  # an unlabeled dataset (`required`) may lack the language features
+        self.tags: list[str] = [table.column(TAGS)[r].as_py() if TAGS in names else "" for r in first_rows]
+        seeds = table.column(SEED).to_numpy() if SEED in names else np.full(len(table), -1)
         self.seeds: list[int] = [int(np.asarray(seeds[r]).reshape(-1)[0]) for r in first_rows]
         self.paraphrases: list[list[str]] = [
-            json.loads(table.column(CAPTIONS)[r].as_py()) for r in first_rows
+            json.loads(table.column(CAPTIONS)[r].as_py() or "[]") if CAPTIONS in names else []
+            for r in first_rows
         ]
         self.tasks: list[str] = [_first_task(r["tasks"]) for r in ep_rows]
         self._video_key = OBS_IMAGE if OBS_IMAGE in meta.video_keys else None
@@ -192,8 +197,10 @@ class EpisodeIndex:
         )
 
     @classmethod
-    def load(cls, config: DatasetConfig) -> EpisodeIndex:
+    def load(cls, config: DatasetConfig, required: tuple[str, ...] = REQUIRED_FEATURES) -> EpisodeIndex:
         """Open a dataset (local folder or Hub) and index its episodes.
+
+        ``required`` names the features it must carry (an annotator reads unlabeled ones: the state only).
 
         Raises:
             DatasetFormatError: If the folder does not exist, is not a LeRobotDataset, or lacks a robodesc
@@ -215,7 +222,8 @@ class EpisodeIndex:
                 raise DatasetFormatError(
                     f"Dataset root {root}: meta/info.json has no readable features ({e})."
                 ) from e
-            _check_features(features, config.name)  # before lerobot, whose errors would not name the feature
+            # before lerobot, whose errors would not name the feature
+            _check_features(features, config.name, required)
             missing = missing_files_message(root)  # else lerobot reports the Hub, not the file
             if missing is not None:
                 raise DatasetFormatError(f"Dataset {missing}")
@@ -226,14 +234,14 @@ class EpisodeIndex:
             )
         except Exception as e:
             raise DatasetFormatError(f"Could not open dataset {config.name}: {type(e).__name__}: {e}") from e
-        return cls(config, ds)
+        return cls(config, ds, required)
 
     def __len__(self) -> int:
         return len(self.episode_ids)
 
     def with_episodes(self, episodes: list[int] | None) -> EpisodeIndex:
         """The same dataset with another episode selection (None: all), without reopening it."""
-        return EpisodeIndex(replace(self.config, episodes=episodes), self._ds)
+        return EpisodeIndex(replace(self.config, episodes=episodes), self._ds, self._required)
 
     def held_pairs(self) -> list[tuple[str, str]]:
         """(task, held object) of every position (``dataset_builder.language.roles``: the object held)."""
@@ -295,7 +303,7 @@ class EpisodeIndex:
     def frames(self, i: int) -> Tensor:
         """First and last frame of episode position ``i``.
 
-        Two separate lookups (a single pyav call for both timestamps would decode the whole episode).
+        Only the two frames are decoded (``robodesc.data.video``).
 
         Returns:
             (2, 3, H, W) uint8.
@@ -309,26 +317,21 @@ class EpisodeIndex:
         rows = (s, s + n - 1)
         if self._video is None:  # stored as images in the parquet, not as video
             return torch.stack([_to_uint8(self._ds.hf_dataset[r][OBS_IMAGE]) for r in rows])
-        from lerobot.datasets.video_utils import decode_video_frames
+        from robodesc.data.video import decode_frames
 
         path, offset = self._video[i]
-        out = []
-        for r in rows:
-            t = offset + float(self._timestamps[r])
-            try:
-                out.append(
-                    decode_video_frames(path, [t], 1e-4, self.config.video_backend, return_uint8=True)[0]
-                )
-            except Exception as e:  # a truncated or damaged file: name it, whatever the decoder raised
-                raise DatasetFormatError(
-                    f"Dataset {self.config.name}: {path} does not decode at {t:.3f} s "
-                    f"({type(e).__name__}: {e})."
-                ) from e
-        return torch.stack(out)  # (2, 3, H, W)
+        times = [offset + float(self._timestamps[r]) for r in rows]
+        try:
+            return decode_frames(path, times, self.config.video_backend)  # (2, 3, H, W)
+        except Exception as e:  # a truncated or damaged file: name it, whatever the decoder raised
+            raise DatasetFormatError(
+                f"Dataset {self.config.name}: {path} does not decode at {times[0]:.3f} and {times[1]:.3f} s "
+                f"({type(e).__name__}: {e})."
+            ) from e
 
 
-def _check_features(features: dict, name: str) -> None:
-    missing = [k for k in REQUIRED_FEATURES if k not in features]
+def _check_features(features: dict, name: str, required: tuple[str, ...] = REQUIRED_FEATURES) -> None:
+    missing = [k for k in required if k not in features]
     if missing:
         raise DatasetFormatError(
             f"Dataset {name} lacks feature(s) {missing} that robodesc needs (record it with "

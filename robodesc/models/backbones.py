@@ -79,6 +79,18 @@ def _to_float_nchw(images: Tensor) -> Tensor:
     return images.float()
 
 
+class _Features(nn.Module):
+    """``EfficientNet.extract_features`` as a module's forward (what ``torch.jit.trace`` takes)."""
+
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: Tensor) -> Tensor:
+        """(N, 3, S, S) normalised images -> (N, 1280, S/32, S/32)."""
+        return self.net.extract_features(x)
+
+
 class EfficientNetLite0Regions(nn.Module):
     """Frozen EfficientNet-Lite0 (ImageNet) that returns its last feature map as regions.
 
@@ -141,6 +153,18 @@ class EfficientNetLite0Regions(nn.Module):
         """Keep the frozen backbone in eval mode whatever ``mode`` is (BatchNorm statistics stay fixed)."""
         return super().train(False)
 
+    def _prepare(self, images: Tensor) -> Tensor:
+        """(N, 3, H, W) float RGB in [0, 1] -> resized to ``image_size`` and normalised to [-1, 1]."""
+        if images.shape[-2:] != (self.image_size, self.image_size):
+            images = F.interpolate(
+                images,
+                size=(self.image_size, self.image_size),
+                mode="bilinear",
+                align_corners=False,
+                antialias=True,
+            )
+        return (images - self.mean) / self.std
+
     def forward(self, images: Tensor) -> Tensor:
         """Compute region features.
 
@@ -150,34 +174,48 @@ class EfficientNetLite0Regions(nn.Module):
         Returns:
             (N, grid**2, 1280) region features.
         """
-        if images.shape[-2:] != (self.image_size, self.image_size):
-            images = F.interpolate(
-                images,
-                size=(self.image_size, self.image_size),
-                mode="bilinear",
-                align_corners=False,
-                antialias=True,
-            )
-        x = (images - self.mean) / self.std
-        x = self.net.extract_features(x)  # (N, 1280, grid, grid)
+        x = self.net.extract_features(self._prepare(images))  # (N, 1280, grid, grid)
         return x.flatten(2).transpose(1, 2)  # (N, grid*grid, 1280)
 
+    def _inference_net(self) -> torch.jit.ScriptModule:
+        """The feature extractor traced, frozen and optimised for CPU inference (built on first use).
+
+        Freezing folds the BatchNorms into the convolutions and drops the eager module's per-call Python
+        (its "same" padding is computed at every call); the features equal the eager ones to float32
+        rounding (``tests/robodesc/test_models_backbones.py``), well inside the float16 the cache keeps.
+        """
+        if self.__dict__.get("_traced") is None:  # kept out of the module tree: not a submodule, no state
+            example = torch.zeros(1, 3, self.image_size, self.image_size)
+            with torch.no_grad():
+                traced = torch.jit.trace(_Features(self.net).eval(), example)
+                self.__dict__["_traced"] = torch.jit.optimize_for_inference(torch.jit.freeze(traced))
+        return self.__dict__["_traced"]
+
     @torch.no_grad()
-    def extract(self, images: Tensor, batch_size: int = 64) -> Tensor:
+    def extract(self, images: Tensor, batch_size: int = 8) -> Tensor:
         """Batched feature extraction for caching.
 
         Args:
             images: (N, 3, H, W) or (N, H, W, 3), uint8 in [0, 255] or float in [0, 1].
-            batch_size: Images per forward pass.
+            batch_size: Images per forward pass (on a CPU, 8 beat 64 per image: activations stay in cache).
 
         Returns:
             (N, grid**2, 1280) float32 region features on the CPU.
         """
         images = _to_float_nchw(images)
         device = self.mean.device
-        out = [
-            self(images[i : i + batch_size].to(device)).cpu() for i in range(0, images.shape[0], batch_size)
-        ]
+        if device.type == "cpu":
+            net = self._inference_net()
+
+            def run(x: Tensor) -> Tensor:
+                return net(self._prepare(x)).flatten(2).transpose(1, 2)
+        else:
+            run = self
+        with torch.inference_mode():
+            out = [
+                run(images[i : i + batch_size].to(device)).cpu()
+                for i in range(0, images.shape[0], batch_size)
+            ]
         if not out:
             return torch.empty(0, self.n_regions, self.out_dim)
         return torch.cat(out)  # (N, R, 1280)
