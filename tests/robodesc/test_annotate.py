@@ -27,7 +27,7 @@ def checksums(root: Path) -> dict[str, str]:
 
 
 def strip_language(root: Path, no_task: set[int]) -> None:
-    """Make a recorded dataset an unlabeled one: no tags, captions or language rows; `no_task` lose the task."""
+    """Make a recorded dataset unlabeled: no tags, captions or language rows; `no_task` lose their task."""
     from lerobot.datasets.io_utils import load_info, load_tasks, write_info, write_tasks
 
     tasks = load_tasks(root)
@@ -35,20 +35,20 @@ def strip_language(root: Path, no_task: set[int]) -> None:
     tasks.loc[""] = blank
     write_tasks(tasks, root)
     drop = {F.TAGS, F.CAPTIONS, F.LANGUAGE_PERSISTENT, F.LANGUAGE_EVENTS}
+
+    def replace(table: pa.Table, name: str, blank_value) -> pa.Table:
+        eps = table.column("episode_index").to_pylist()
+        old = table.column(name).to_pylist()
+        new = [blank_value if e in no_task else v for e, v in zip(eps, old, strict=True)]
+        i = table.schema.get_field_index(name)
+        return table.set_column(i, name, pa.array(new, table.schema.field(i).type))
+
     for path in (root / "data").rglob("*.parquet"):
         table = pq.read_table(path)
         table = table.drop_columns([c for c in table.column_names if c in drop])
-        eps = table.column("episode_index").to_pylist()
-        index = [blank if e in no_task else t for e, t in zip(eps, table.column("task_index").to_pylist())]
-        i = table.schema.get_field_index("task_index")
-        table = table.set_column(i, "task_index", pa.array(index, table.schema.field(i).type))
-        pq.write_table(table, path)
+        pq.write_table(replace(table, "task_index", blank), path)
     for path in (root / "meta" / "episodes").rglob("*.parquet"):
-        table = pq.read_table(path)
-        rows = [[""] if e in no_task else t for e, t in zip(
-            table.column("episode_index").to_pylist(), table.column("tasks").to_pylist())]  # fmt: skip
-        i = table.schema.get_field_index("tasks")
-        pq.write_table(table.set_column(i, "tasks", pa.array(rows, table.schema.field(i).type)), path)
+        pq.write_table(replace(pq.read_table(path), "tasks", [""]), path)
     info = load_info(root)
     info.features = {k: v for k, v in info.features.items() if k not in drop}
     info.total_tasks = len(tasks)
@@ -158,8 +158,8 @@ def test_the_annotator_says_what_describe_says(trained_checkpoint, recorded, tmp
     run(trained_checkpoint, recorded.test, output_root=str(tmp_path / "out"))
     journal = W.read_journal(tmp_path / "out" / "meta" / W.JOURNAL_FILE)
     for episode in (0, 1):
-        cfg = DescribeConfig(checkpoint=str(trained_checkpoint), dataset=DatasetConfig(root=str(recorded.test)),
-                             episode=episode, n_passes=1)  # fmt: skip
+        dataset = DatasetConfig(root=str(recorded.test))
+        cfg = DescribeConfig(checkpoint=str(trained_checkpoint), dataset=dataset, episode=episode, n_passes=1)
         assert describe(cfg).sentence == journal[episode]["sentence"]
 
 
