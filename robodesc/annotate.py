@@ -16,12 +16,16 @@ it has (from the same checkpoint).
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import hashlib
 import json
 import logging
+import multiprocessing
 import shutil
 import sys
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,8 +65,10 @@ class AnnotateConfig:
     batch_size: int = 32
     # Beam width (default: the model's, 5)
     beam_size: int | None = None
-    # torch CPU threads
-    num_threads: int = 2
+    # Processes predicting batches side by side (each loads the model); 1: this process alone
+    workers: int = 2
+    # torch CPU threads per process
+    num_threads: int = 1
     # Show a progress bar
     progress: bool = True
 
@@ -73,9 +79,10 @@ class AnnotateConfig:
             raise ValueError("Give --dataset.root=DIR (a local LeRobotDataset).")
         if self.in_place and self.output_root is not None:
             raise ValueError("Give either --output_root=DIR or --in_place=true, not both.")
-        if self.batch_size < 1 or self.num_threads < 1:
+        if min(self.batch_size, self.num_threads, self.workers) < 1:
             raise ValueError(
-                f"`batch_size` and `num_threads` must be >= 1. Got {self.batch_size}, {self.num_threads}."
+                f"`batch_size`, `num_threads` and `workers` must be >= 1. "
+                f"Got {self.batch_size}, {self.num_threads}, {self.workers}."
             )
 
     @property
@@ -171,6 +178,36 @@ class Annotator:
         ]
 
 
+_WORKER: dict[str, Annotator] = {}  # a worker process's own annotator
+
+
+def _worker_init(cfg: AnnotateConfig) -> None:
+    torch.set_num_threads(cfg.num_threads)
+    model, train_config = load_checkpoint(cfg.checkpoint)
+    index = EpisodeIndex.load(cfg.dataset, required=(OBS_STATE,))
+    _WORKER["annotator"] = Annotator(model, train_config, index, cfg.beam_size)
+
+
+def _worker_predict(positions: list[int]) -> list[dict]:
+    return _WORKER["annotator"].predict(positions)
+
+
+@contextlib.contextmanager
+def _predictor(cfg: AnnotateConfig, annotator: Annotator, n_batches: int) -> Iterator[Callable]:
+    """``predict(batches)`` -> each batch's predictions, in order: here, or in ``cfg.workers`` processes.
+
+    Workers are spawned (a fork would copy torch's thread pools) and load the model themselves: worth
+    it only when there are more batches than workers.
+    """
+    workers = min(cfg.workers, n_batches)
+    if workers <= 1:
+        yield lambda batches: map(annotator.predict, batches)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(cfg,)) as pool:
+        yield lambda batches: pool.map(_worker_predict, batches)
+
+
 def annotate(cfg: AnnotateConfig) -> AnnotateSummary:
     """Annotate ``cfg.dataset`` into ``cfg.target`` (module docstring).
 
@@ -197,11 +234,13 @@ def annotate(cfg: AnnotateConfig) -> AnnotateSummary:
     todo = [i for i, e in enumerate(index.episode_ids) if e not in done]
     skipped = len(wanted) - len(todo)
     bar = tqdm(total=len(todo), desc="annotate", unit="ep", disable=not cfg.progress)
-    for s in range(0, len(todo), cfg.batch_size):
-        lines = [{**p, "checkpoint": ckpt} for p in annotator.predict(todo[s : s + cfg.batch_size])]
-        W.append_journal(journal, lines)
-        done.update((line["episode_index"], line) for line in lines)
-        bar.update(len(lines))
+    batches = [todo[s : s + cfg.batch_size] for s in range(0, len(todo), cfg.batch_size)]
+    with _predictor(cfg, annotator, len(batches)) as predict:
+        for preds in predict(batches):  # in order, as each batch is done
+            lines = [{**p, "checkpoint": ckpt} for p in preds]
+            W.append_journal(journal, lines)
+            done.update((line["episode_index"], line) for line in lines)
+            bar.update(len(lines))
     bar.close()
     already = W.read_journal(target / "meta" / W.JOURNAL_FILE)
     if target.is_dir() and all(already.get(e, {}).get("checkpoint") == ckpt for e in wanted):

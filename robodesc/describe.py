@@ -31,6 +31,7 @@ from dataset_builder.cli import cli_main
 from robodesc.data import DatasetConfig, EpisodeIndex, JointSampling
 from robodesc.evaluate import CheckpointError, load_checkpoint
 from robodesc.inference import caption_batch, make_inputs
+from robodesc.models import RobodescModel
 
 logger = logging.getLogger(__name__)
 
@@ -163,8 +164,15 @@ def read_image(path: str | Path) -> Tensor:
         return torch.from_numpy(np.asarray(img.convert("RGB")).copy()).permute(2, 0, 1)
 
 
-def describe(cfg: DescribeConfig) -> Description:
+def describe(
+    cfg: DescribeConfig, loaded: tuple[RobodescModel, dict] | None = None, index: EpisodeIndex | None = None
+) -> Description:
     """Describe the episode (or files) ``cfg`` names.
+
+    Args:
+        cfg: What to describe.
+        loaded: The model and training config of ``cfg.checkpoint``, when loaded already (a warm caller).
+        index: ``cfg.dataset`` indexed already.
 
     Raises:
         CheckpointError: If the checkpoint is not a robodesc checkpoint.
@@ -172,11 +180,11 @@ def describe(cfg: DescribeConfig) -> Description:
         ValueError: On unreadable input files.
     """
     torch.set_num_threads(cfg.num_threads)
-    model, train_config = load_checkpoint(cfg.checkpoint, cfg.device)
+    model, train_config = loaded or load_checkpoint(cfg.checkpoint, cfg.device)
     sampling = JointSampling(train_config.get("joint_sampling", JointSampling.RESAMPLE))
     reference = None
     if cfg.dataset is not None:
-        index = EpisodeIndex.load(cfg.dataset)
+        index = index or EpisodeIndex.load(cfg.dataset)
         if cfg.episode not in index.episode_ids:
             raise ValueError(
                 f"Dataset {cfg.dataset.name} has no episode {cfg.episode} (it has {len(index)})."

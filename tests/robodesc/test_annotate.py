@@ -140,10 +140,10 @@ def test_a_rerun_continues_after_a_crash_and_skips_what_is_done(trained_checkpoi
 
     monkeypatch.setattr(Annotator, "predict", predict_once)
     with pytest.raises(RuntimeError, match="killed"):
-        run(trained_checkpoint, unlabeled, output_root=str(out), batch_size=1)
+        run(trained_checkpoint, unlabeled, output_root=str(out), batch_size=1, workers=1)
     assert not out.exists()
     monkeypatch.undo()
-    summary = run(trained_checkpoint, unlabeled, output_root=str(out), batch_size=1)
+    summary = run(trained_checkpoint, unlabeled, output_root=str(out), batch_size=1, workers=1)
     assert (summary.predicted, summary.skipped) == (1, 1)
     assert sorted(W.read_journal(out / "meta" / W.JOURNAL_FILE)) == [0, 1]
     stamp = (out / "meta" / "info.json").stat().st_mtime_ns
@@ -155,7 +155,10 @@ def test_a_rerun_continues_after_a_crash_and_skips_what_is_done(trained_checkpoi
 def test_the_annotator_says_what_describe_says(trained_checkpoint, recorded, tmp_path):
     from robodesc.describe import DescribeConfig, describe
 
-    run(trained_checkpoint, recorded.test, output_root=str(tmp_path / "out"))
+    # one episode a batch, two worker processes: each episode predicted in a spawned worker
+    out = tmp_path / "out"
+    summary = run(trained_checkpoint, recorded.test, output_root=str(out), batch_size=1, workers=2)
+    assert summary.predicted == 2
     journal = W.read_journal(tmp_path / "out" / "meta" / W.JOURNAL_FILE)
     for episode in (0, 1):
         dataset = DatasetConfig(root=str(recorded.test))

@@ -60,6 +60,19 @@ def test_efficientnet_regions_feed_the_captioner(effnet):
     assert len(model.eval().generate(batch, strategy="beam")) == 2
 
 
+def test_efficientnet_traced_extract_equals_the_eager_network(effnet):
+    images = torch.randint(0, 256, (10, 3, 128, 128), dtype=torch.uint8)
+    fast = effnet.extract(images, batch_size=4)  # the traced, frozen module; batches of 4, 4 and 2
+    with torch.no_grad():
+        eager = effnet(images.float() / 255.0)
+    assert fast.shape == eager.shape == (10, 25, 1280)
+    # equal to float32 rounding: far below the float16 step (~0.004 near 6) the cache stores them at
+    torch.testing.assert_close(fast, eager, rtol=0, atol=2e-4)
+    assert (fast.half() != eager.half()).float().mean() < 0.01
+    # the traced module is kept out of the module tree: no new state, nothing for .to() or a checkpoint
+    assert not any("_traced" in k for k in [*dict(effnet.named_modules()), *effnet.state_dict()])
+
+
 def test_efficientnet_bad_inputs(effnet):
     with pytest.raises(ValueError, match="multiple of 32"):
         EfficientNetLite0Regions(image_size=150)

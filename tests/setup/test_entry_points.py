@@ -16,6 +16,7 @@ def test_every_command_has_a_console_script():
         "robodesc-train",
         "robodesc-evaluate",
         "robodesc-describe",
+        "robodesc-annotate",
     }
 
 

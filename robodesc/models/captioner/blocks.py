@@ -46,7 +46,8 @@ class AdditiveAttention(nn.Module):
         Returns:
             Context (B, H) and attention weights (B, N).
         """
-        energy = self.score(torch.tanh(self.query_proj(query).unsqueeze(1) + keys)).squeeze(-1)  # (B, N)
+        # tanh in place: the (B, N, H) sum is the largest tensor of a decoding step, made once, not twice
+        energy = self.score((self.query_proj(query).unsqueeze(1) + keys).tanh_()).squeeze(-1)  # (B, N)
         weights = energy.softmax(dim=-1)
         context = torch.bmm(weights.unsqueeze(1), values).squeeze(1)  # (B, H)
         return context, weights
