@@ -9,7 +9,7 @@ torchcodec in one call), the frozen backbone on the two frames (eager vs the tra
 the role heads (captions/s, batched), and writing the annotated copy. Then ``robodesc.annotate`` end to
 end with ``--workers`` processes of ``--threads`` threads into a fresh folder: episodes/s from the call
 to the final rename (the workers' start and model load included) and the CPU-ms of this process and its
-workers per episode. Targets (issue #25): >= 50 episodes/s end to end on 2
+workers per episode. Targets (issue): >= 50 episodes/s end to end on 2
 cores, >= 100 captions/s batched beam search on one thread, first+last frame <= 20 ms warm.
 """
 

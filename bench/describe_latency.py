@@ -6,7 +6,7 @@ Each call decodes the episode's two frames, builds the inputs (backbone, groundi
 sentence by beam 5 and runs the stochastic passes of the per-word confidence (``--n_passes``); the
 first call of each setting is a warm-up (the backbone is traced, the scene geometry compiled). Prints the
 median and the fastest wall time over ``--repeats`` episodes, with the CPU time beside them: on a shared
-machine the wall time also counts the waits for a core. Target (issue #25): <= 50 ms warm.
+machine the wall time also counts the waits for a core. Target (issue): <= 50 ms warm.
 """
 
 from __future__ import annotations

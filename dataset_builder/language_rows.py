@@ -121,19 +121,23 @@ def append_language(root: str | Path, line: dict) -> None:
         f.write(json.dumps(line, separators=(",", ":")) + "\n")
 
 
-def read_language(root: str | Path) -> dict[int, dict]:
-    """Seed -> the episode's line in `SIDECAR` ({} without one); a line cut by a kill is skipped."""
-    path = Path(root) / "meta" / SIDECAR
+def read_keyed_lines(path: Path, key: str) -> dict[int, dict]:
+    """`line[key]` -> line of a JSON-lines file ({} without one); a line cut by a kill is skipped."""
     out: dict[int, dict] = {}
     if not path.is_file():
         return out
     for text in path.read_text(encoding="utf-8").splitlines():
         try:
             line = json.loads(text)
-        except ValueError:
+            out[int(line[key])] = line
+        except (ValueError, KeyError, TypeError):
             continue
-        out[int(line["seed"])] = line
     return out
+
+
+def read_language(root: str | Path) -> dict[int, dict]:
+    """Seed -> the episode's line in `SIDECAR` ({} without one); a line cut by a kill is skipped."""
+    return read_keyed_lines(Path(root) / "meta" / SIDECAR, "seed")
 
 
 def merge_sidecars(shards: list[Path], root: Path) -> None:

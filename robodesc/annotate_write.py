@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 from lerobot.datasets import language as lerobot_language
 
 from dataset_builder import features as F
+from dataset_builder.language_rows import read_keyed_lines
 
 PREDICTED_STYLE = "predicted_task"
 PREDICTED_TAGS = "annotation.predicted_tags"  # JSON object: the predicted sentence's tags
@@ -49,16 +50,7 @@ lerobot_language.STYLE_REGISTRY.add(PREDICTED_STYLE)
 
 def read_journal(path: Path) -> dict[int, dict]:
     """Episode index -> its prediction line in a journal file ({} without one; a cut last line skipped)."""
-    out: dict[int, dict] = {}
-    if not path.is_file():
-        return out
-    for text in path.read_text(encoding="utf-8").splitlines():
-        try:
-            line = json.loads(text)
-            out[int(line["episode_index"])] = line
-        except (ValueError, KeyError, TypeError):
-            continue
-    return out
+    return read_keyed_lines(path, "episode_index")
 
 
 def append_journal(path: Path, lines: Iterable[dict]) -> None:
