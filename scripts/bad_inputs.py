@@ -142,6 +142,17 @@ def _probes() -> list[Probe]:
             needs_recording=True,
         ),
         Probe(
+            "robodesc.annotate",
+            "--dataset.root that does not exist",
+            ("--checkpoint={t}/ckpt", "--dataset.root={t}/nowhere"),
+        ),
+        Probe(
+            "robodesc.annotate",
+            "--output_root a folder that is not an annotation",
+            ("--checkpoint={t}/ckpt", "--dataset.root={t}/ds", "--output_root={t}/junk"),
+            needs_recording=True,
+        ),
+        Probe(
             hub, "a malformed repo id", ("push", "--checkpoint={t}/ckpt", "--repo-id", "bad//id"), quick=True
         ),
         Probe(hub, "no --repo-id", ("push", "--checkpoint={t}/ckpt")),
