@@ -22,6 +22,9 @@ import draccus
 
 logger = logging.getLogger(__name__)
 
+# The released captioner kept in the repository (`robodesc.release`; its card holds its results)
+RELEASE = Path(__file__).resolve().parents[1] / "models" / "robodesc-captioner"
+
 
 @dataclass
 class DemoConfig:
@@ -33,6 +36,7 @@ class DemoConfig:
         seed: Base seed of the recording.
         test_episodes_per_task: Test-split episodes per implemented task.
         train_steps: Training steps of the captioner (0: record only).
+        release: The released checkpoint that annotates the test-split episodes ("": skip that stage).
     """
 
     # Where the dataset (and later the model and cards) go
@@ -45,6 +49,8 @@ class DemoConfig:
     test_episodes_per_task: int = 1
     # Training steps of the captioner (0: record only)
     train_steps: int = 60
+    # Released checkpoint that annotates the fresh test-split episodes ("" skips it)
+    release: str = str(RELEASE)
 
     def __post_init__(self):
         if self.episodes_per_task <= 0:
@@ -90,7 +96,34 @@ def run(cfg: DemoConfig) -> dict:
     )
     if cfg.train_steps > 0:
         results.update(train_and_evaluate(cfg, rec, test, out))
+    if cfg.release:
+        annotated = out / "annotated"
+        results["release_metrics"] = annotate_with_release(cfg.release, test.dataset_root(), annotated)
     return results
+
+
+def annotate_with_release(release: str, root: Path, target: Path) -> dict:
+    """Annotates the episodes at ``root`` with the released checkpoint; prints its sentences and metrics.
+
+    The demo's test-split seeds are outside the release's training seeds: what a trained model does on
+    episodes it never saw, beside the true sentences.
+    """
+    from robodesc.annotate import AnnotateConfig, annotate
+    from robodesc.annotate_write import JOURNAL_FILE, read_journal
+    from robodesc.data.episodes import DatasetConfig, EpisodeIndex
+    from robodesc.metrics import compute_tag_metrics
+
+    dataset = DatasetConfig(root=str(root))
+    annotate(AnnotateConfig(checkpoint=release, dataset=dataset, output_root=str(target), workers=1))
+    lines = read_journal(target / "meta" / JOURNAL_FILE)
+    index = EpisodeIndex.load(dataset)
+    predicted = [lines[e]["sentence"] for e in index.episode_ids]
+    metrics = compute_tag_metrics(predicted, index.tags)
+    print(f"\nThe released captioner ({release}) on these episodes:")  # noqa: T201
+    for p, t in zip(predicted, index.tasks, strict=True):
+        print(f"  predicted: {p}\n  true:      {t}")  # noqa: T201
+    print(f"All {metrics['all']:.1f}% of {len(predicted)} episodes; annotated dataset: {target}")  # noqa: T201
+    return metrics
 
 
 def train_and_evaluate(cfg: DemoConfig, rec, test, out: Path) -> dict:
