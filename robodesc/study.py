@@ -48,7 +48,7 @@ from draccus.utils import ParsingError
 
 from dataset_builder.cli import cli_main
 from robodesc.data import DatasetConfig, EpisodeIndex
-from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS, TAG_METRIC_NAMES
+from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS
 from robodesc.models import ModelConfig
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.m2t import M2TConfig
@@ -67,6 +67,7 @@ from robodesc.study_report import (
     ReadmeConfig,
     Row,
     comparison_markdown,
+    error_figure,
     generalization_markdown,
     mean_sd,
     write_results_section,
@@ -351,19 +352,6 @@ def run_generalization(cfg: GeneralizationConfig) -> dict:
         error_figure(table, out / "generalization_errors.png")
     logger.info("Table 4.3 written to %s", out / "generalization.md")
     return table
-
-
-def error_figure(table: dict, path: Path) -> Path:
-    """The error of every tag metric and of All per task on each generalization set, mean over the models."""
-    from robodesc.figures import error_heatmap
-
-    tasks = sorted({t for entry in table["sets"].values() for t in entry["per_task"]})
-    rows = {}
-    for entry in table["sets"].values():
-        cells = {TAG_METRIC_NAMES[m]: entry["ours"][m][0] for m in TAG_METRIC_KEYS}
-        cells |= {f"All: {t}": entry["per_task"].get(t, (None,))[0] for t in tasks}
-        rows[f"{entry['label']} ({entry['n_episodes']})"] = cells
-    return error_heatmap(rows, path, "Generalization sets: error (%) per tag and per task (episodes)")
 
 
 COMMANDS = {

@@ -285,3 +285,19 @@ def write_results_section(cfg: ReadmeConfig) -> str:
     if cfg.readme is not None:
         insert_section(cfg.readme, text)
     return text
+
+
+def error_figure(table: dict, path: Path) -> Path:
+    """The error of every tag metric and of All per task on each generalization set, mean over the models."""
+    from robodesc.figures import error_heatmap
+
+    def mean(cell) -> float | None:  # a mean ± sd pair, None where no episode has the metric
+        return None if cell is None else cell[0]
+
+    tasks = sorted({t for entry in table["sets"].values() for t in entry["per_task"]})
+    rows = {}
+    for entry in table["sets"].values():
+        cells = {TAG_METRIC_NAMES[m]: mean(entry["ours"][m]) for m in TAG_METRIC_KEYS}
+        cells |= {f"All: {t}": mean(entry["per_task"].get(t)) for t in tasks}
+        rows[f"{entry['label']} ({entry['n_episodes']})"] = cells
+    return error_heatmap(rows, path, "Generalization sets: error (%) per tag and per task (episodes)")

@@ -1,4 +1,4 @@
-"""Recordings with `--failure_rate`: failures written honestly, listed, selectable; without it, nothing changes."""
+"""Recordings with `--failure_rate`: failures written honestly, listed, selectable; else nothing changes."""
 
 from __future__ import annotations
 

@@ -30,7 +30,7 @@ for seed in seeds:
     h = hashlib.sha256()
     for a in (ep.states, ep.actions, ep.frames, world.d.qpos, world.d.qvel):
         h.update(np.ascontiguousarray(a).tobytes())
-    failure = "-" if ep.failure is None else "/".join(x.value for x in ep.failure)
+    failure = "-" if ep.failure is None else "/".join(x.value for x in ep.failure).replace(" ", "_")
     print("digest", seed, ep.success, failure, h.hexdigest())
 """
 

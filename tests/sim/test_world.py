@@ -162,7 +162,7 @@ def test_failure_is_detected_from_the_simulator(world, monkeypatch):
     from policies_free_scripts import pick as pick_expert
     from policies_free_scripts.common import Motion
 
-    def lazy(world, spec, steps=None):
+    def lazy(world, spec, steps=None, fault=None):
         mo = Motion(world, steps)
         yield from mo.hold(20)
 
@@ -240,8 +240,8 @@ def test_an_episode_through_a_simulator_blow_up_is_a_failure(world, monkeypatch)
 
     real = pick_expert.expert
 
-    def blows_up(world, spec, steps=None):
-        for t, action in enumerate(real(world, spec, steps)):
+    def blows_up(world, spec, steps=None, fault=None):
+        for t, action in enumerate(real(world, spec, steps, fault)):
             if t == 5:
                 world.d.qacc_warmstart[:] = np.nan  # what an unstable contact leaves behind
                 world.d.qvel[0] = np.inf
