@@ -96,7 +96,9 @@ def run(cfg: DemoConfig) -> dict:
     )
     if cfg.train_steps > 0:
         results.update(train_and_evaluate(cfg, rec, test, out))
-    if cfg.release:
+    if cfg.release and not Path(cfg.release).is_dir():
+        print(f"\nNo released captioner at {cfg.release}: the annotation stage is skipped.")  # noqa: T201
+    elif cfg.release:
         annotated = out / "annotated"
         results["release_metrics"] = annotate_with_release(cfg.release, test.dataset_root(), annotated)
     return results

@@ -57,6 +57,7 @@ def release(cfg: ReleaseConfig) -> Path:
     Raises:
         CheckpointError: If ``checkpoint`` is not a robodesc checkpoint.
         FileNotFoundError: If ``results`` does not exist.
+        FileExistsError: If ``output_dir`` exists and is not an earlier release.
     """
     src, out, results = Path(cfg.checkpoint), Path(cfg.output_dir), Path(cfg.results)
     model, _ = load_checkpoint(str(src))  # refuses anything that is not a loadable checkpoint
@@ -65,32 +66,37 @@ def release(cfg: ReleaseConfig) -> Path:
     buffers = {name for name, _ in model.named_buffers()}
     weights = load_file(src / WEIGHTS_FILE)
     half = {k: (v.half() if v.is_floating_point() and k not in buffers else v) for k, v in weights.items()}
-    if out.exists():
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
-    save_file(half, out / WEIGHTS_FILE)
-    (out / WEIGHTS_FILE).chmod(0o644)
+    if out.exists() and not (out / RESULTS_FILE).is_file():
+        raise FileExistsError(f"--output_dir={out} exists and is not a release; choose another folder.")
+    stage = out.with_name(f".{out.name}.releasing")
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir(parents=True)
+    save_file(half, stage / WEIGHTS_FILE)
+    (stage / WEIGHTS_FILE).chmod(0o644)
     for name in (CONFIG_FILE, TOKENIZER_FILE, TRAIN_CONFIG_FILE, TRAINING_DATA_FILE):
         if (src / name).is_file():
-            shutil.copy2(src / name, out / name)
-    shutil.copy2(results, out / RESULTS_FILE)
-    write_checksums(out)
+            shutil.copy2(src / name, stage / name)
+    shutil.copy2(results, stage / RESULTS_FILE)
+    write_checksums(stage)
     from cards.model_card import write_model_card
 
-    write_model_card(out, out / RESULTS_FILE, out / "README.md")
+    write_model_card(stage, stage / RESULTS_FILE, stage / "README.md")
+    if out.exists():  # an earlier release, replaced only once the new one is complete
+        shutil.rmtree(out)
+    stage.rename(out)
     size = (out / WEIGHTS_FILE).stat().st_size / 1e6
     logger.info("Released %s (%.1f MB of weights) into %s", src, size, out)
     return out
 
 
-@cli_main(CheckpointError, FileNotFoundError)
+@cli_main(CheckpointError, FileNotFoundError, FileExistsError)
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``python -m robodesc.release --help``)."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     cfg = draccus.parse(ReleaseConfig, args=argv)
     try:
         print(release(cfg))  # noqa: T201
-    except (CheckpointError, FileNotFoundError) as e:
+    except (CheckpointError, FileNotFoundError, FileExistsError) as e:
         logger.error("%s", e)
         return 2
     return 0

@@ -39,6 +39,22 @@ def test_release_refuses_a_folder_that_is_not_a_checkpoint(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_release_never_deletes_a_folder_that_is_not_a_release(trained_checkpoint, tmp_path):
+    from robodesc.release import main
+
+    results = tmp_path / "r.json"
+    results.write_text(json.dumps({"all": 50.0, "model": "m", "n_episodes": 2}))
+    precious = tmp_path / "data"
+    precious.mkdir()
+    (precious / "keep.txt").write_text("x")
+    args = [f"--checkpoint={trained_checkpoint}", f"--results={results}"]
+    assert main([*args, f"--output_dir={precious}"]) == 2
+    assert (precious / "keep.txt").read_text() == "x"
+    assert main([*args, f"--output_dir={tmp_path / 'rel'}"]) == 0
+    assert main([*args, f"--output_dir={tmp_path / 'rel'}"]) == 0  # an earlier release is replaced
+    assert not (tmp_path / ".rel.releasing").exists()
+
+
 @pytest.mark.slow  # records 5 episodes at the release's 128 px, then annotates them
 def test_released_captioner_names_most_tags_of_fresh_episodes(tmp_path):
     from dataset_builder.record import RecordConfig, record
