@@ -39,6 +39,7 @@ from robodesc.metrics import (
     FAILURE_METRIC_KEYS,
     TAG_METRIC_KEYS,
     compute_tag_metrics,
+    per_outcome_metrics,
     per_task_metrics,
     predicted_tag_accuracy,
 )
@@ -267,6 +268,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "n_episodes": len(dataset),
         "tag_counts": tag_scores["counts"],
         "per_task": per_task_metrics(predictions, tags),
+        "per_outcome": per_outcome_metrics(predictions, tags),  # {} without failures
         # The model's own tag answers (a model with tag heads): what the decoder could have said.
         "tag_head": None if answers is None else predicted_tag_accuracy(answers, tags),
         "checkpoint": str(cfg.checkpoint),

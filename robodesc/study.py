@@ -11,7 +11,11 @@ r"""The thesis' result tables, re-run: Table 4.2 (comparison) and Table 4.3 (gen
         --sets.object_variation.root=data/gen_objects --sets.motion_variation.root=data/gen_motion \
         --output_dir=outputs/study
 
-    # the README's results section, from the two outputs above
+    # failures named: models trained with failures (and, beside them, success-only ones) on a failure set
+    python -m robodesc.study failures --checkpoint=outputs/study_failures/comparison.json \
+        --baseline=outputs/study/comparison.json --set.root=data/robodesc_test_failures --output_dir=outputs/study
+
+    # the README's results section, from the outputs above
     python -m robodesc.study readme --output_dir=outputs/study
 
 ``--scale`` sets the size of a run: model widths (``tiny`` for tests, ``cpu``, ``thesis``), optimizer steps,
@@ -52,12 +56,14 @@ from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS
 from robodesc.models import ModelConfig
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.m2t import M2TConfig
+from robodesc.study_failures import FailureStudyConfig, run_failures
 from robodesc.study_config import (
     SIZES,
     ComparisonConfig,
     GeneralizationConfig,
     GeneralizationSets,
     StudyScale,
+    command_line,
 )
 from robodesc.study_report import (
     GENERALIZATION_NAMES,
@@ -65,9 +71,11 @@ from robodesc.study_report import (
     THESIS_TABLE_4_2,
     THESIS_TABLE_4_3,
     ReadmeConfig,
+    best_checkpoints,
     Row,
     comparison_markdown,
     error_figure,
+    failures_markdown,
     generalization_markdown,
     mean_sd,
     write_results_section,
@@ -84,21 +92,6 @@ __all__ = ["ComparisonConfig", "GeneralizationConfig", "GeneralizationSets", "St
 
 
 # ---------------------------------------------------------------------------------------------- helpers
-def command_line(command: str, cfg: object) -> str:
-    """The ``python -m robodesc.study`` command that reproduces ``cfg`` (defaults included)."""
-
-    def flat(prefix: str, value: object) -> list[str]:
-        if isinstance(value, dict):
-            return [a for k, v in value.items() for a in flat(f"{prefix}.{k}" if prefix else k, v)]
-        if value is None:
-            return []
-        if isinstance(value, list):
-            return [f"--{prefix}=[{','.join(map(str, value))}]"]
-        return [f"--{prefix}={json.dumps(value) if isinstance(value, bool) else value}"]
-
-    return f"python -m robodesc.study {command} " + " ".join(flat("", draccus.encode(cfg)))
-
-
 def model_config(row: Row, size: str) -> ModelConfig:
     """The model config of ``row`` at width ``size``."""
     captioner, m2t = SIZES[size]
@@ -290,14 +283,6 @@ def run_comparison(cfg: ComparisonConfig) -> dict:
     return table
 
 
-def best_checkpoints(path: str) -> list[str]:
-    """``[path]``, or each seed's checkpoint of the best row when ``path`` is a ``comparison.json``."""
-    if not path.endswith(".json"):
-        return [path]
-    table = json.loads(Path(path).read_text(encoding="utf-8"))
-    return [s["checkpoint"] for s in table["rows"][table["best"]]["seeds"].values()]
-
-
 def run_generalization(cfg: GeneralizationConfig) -> dict:
     """Table 4.3: each checkpoint on each given set, mean ± sd; writes ``generalization.json`` and ``.md``."""
     from robodesc.evaluate import EvalConfig, evaluate
@@ -357,13 +342,14 @@ def run_generalization(cfg: GeneralizationConfig) -> dict:
 COMMANDS = {
     "comparison": (ComparisonConfig, run_comparison),
     "generalization": (GeneralizationConfig, run_generalization),
+    "failures": (FailureStudyConfig, run_failures),
     "readme": (ReadmeConfig, write_results_section),
 }
 
 
 @cli_main(ValueError, OSError)
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry point: ``python -m robodesc.study {comparison,generalization,readme} --help``."""
+    """CLI entry point: ``python -m robodesc.study {comparison,generalization,failures,readme} --help``."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] not in COMMANDS:
@@ -383,7 +369,9 @@ def main(argv: list[str] | None = None) -> int:
     if isinstance(result, str):
         sys.stdout.write(result)
     else:
-        render = comparison_markdown if argv[0] == "comparison" else generalization_markdown
+        render = {"comparison": comparison_markdown, "failures": failures_markdown}.get(
+            argv[0], generalization_markdown
+        )
         sys.stdout.write(render(result))
     return 0
 

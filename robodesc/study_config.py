@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
+
+import draccus
 
 from robodesc.data import DatasetConfig
 from robodesc.models.captioner import CaptionerConfig
@@ -197,3 +200,18 @@ class GeneralizationConfig:
             raise ValueError(f"`eval_episodes` must be >= 1 or None. Got {self.eval_episodes!r}.")
         if self.n_passes < 1:
             raise ValueError(f"`n_passes` must be >= 1. Got {self.n_passes!r}.")
+
+
+def command_line(command: str, cfg: object) -> str:
+    """The ``python -m robodesc.study`` command that reproduces ``cfg`` (defaults included)."""
+
+    def flat(prefix: str, value: object) -> list[str]:
+        if isinstance(value, dict):
+            return [a for k, v in value.items() for a in flat(f"{prefix}.{k}" if prefix else k, v)]
+        if value is None:
+            return []
+        if isinstance(value, list):
+            return [f"--{prefix}=[{','.join(map(str, value))}]"]
+        return [f"--{prefix}={json.dumps(value) if isinstance(value, bool) else value}"]
+
+    return f"python -m robodesc.study {command} " + " ".join(flat("", draccus.encode(cfg)))

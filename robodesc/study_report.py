@@ -203,6 +203,38 @@ def generalization_markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def failures_markdown(table: dict) -> str:
+    """The failure table: each model on the failed and on the successful episodes of a failure set."""
+    cols = [("failed", "outcome"), ("failed", "failure"), ("failed", "all"), ("success", "outcome"),
+            ("success", "all"), ("overall", "all")]  # fmt: skip
+    head = ["Outcome (failed)", "Failure phase", "All (failed)", "Outcome (successful)", "All (successful)",
+            "All"]  # fmt: skip
+    n = table["n_episodes"]
+    lines = [
+        f"Failures named: tag metrics (%) on {table['set']} ({n['failed']} failed and {n['success']} "
+        "successful episodes; beam 5), mean ± sd over each model's training seeds. Outcome: the sentence "
+        "says it failed exactly when it did; Failure phase: the phase and what became of the object.",
+        "",
+        f"| Model | Trained on | Seeds | {' | '.join(head)} |",
+        "|---" * (len(head) + 3) + "|",
+    ]
+    for row in table["rows"].values():
+        cells = " | ".join(_number(row[group].get(key)) for group, key in cols)
+        lines.append(f"| {row['label']} | {row['train']} | {len(row['checkpoints'])} | {cells} |")
+    phases = sorted({p for r in table["rows"].values() for p in r["per_phase"]})
+    if phases:
+        counts = table["phase_counts"]
+        lines += ["", "All (%) on the failed episodes per failure phase (episodes)", ""]
+        lines += ["| Model | " + " | ".join(f"{p} ({counts.get(p, 0)})" for p in phases) + " |"]
+        lines += ["|---" * (len(phases) + 1) + "|"]
+        lines += [
+            f"| {r['label']} | " + " | ".join(_number(r["per_phase"].get(p)) for p in phases) + " |"
+            for r in table["rows"].values()
+        ]
+    lines += ["", "```bash", table["command"], "```"]
+    return "\n".join(lines) + "\n"
+
+
 @dataclass
 class ReadmeConfig:
     """Configuration of ``python -m robodesc.study readme``.
@@ -256,9 +288,12 @@ def results_section(output_dir: str | Path) -> str:
     files = [
         (out / "comparison.json", comparison_markdown),
         (out / "generalization.json", generalization_markdown),
+        (out / "failures.json", failures_markdown),
     ]
     if not any(path.is_file() for path, _ in files):
-        raise FileNotFoundError(f"{out} holds no study output (comparison.json or generalization.json).")
+        raise FileNotFoundError(
+            f"{out} holds no study output (comparison.json, generalization.json or failures.json)."
+        )
     for path, render in files:
         if path.is_file():
             table = json.loads(path.read_text(encoding="utf-8"))
@@ -285,6 +320,14 @@ def write_results_section(cfg: ReadmeConfig) -> str:
     if cfg.readme is not None:
         insert_section(cfg.readme, text)
     return text
+
+
+def best_checkpoints(path: str) -> list[str]:
+    """``[path]``, or each seed's checkpoint of the best row when ``path`` is a ``comparison.json``."""
+    if not path.endswith(".json"):
+        return [path]
+    table = json.loads(Path(path).read_text(encoding="utf-8"))
+    return [s["checkpoint"] for s in table["rows"][table["best"]]["seeds"].values()]
 
 
 def error_figure(table: dict, path: Path) -> Path:

@@ -91,6 +91,13 @@ def _probes() -> list[Probe]:
         ),
         _record("--root another recorder is writing, sharded", *sharded, "--root", "{t}/held", lock="held"),
         _record("--push_to_hub a local repo id", "--root", "{t}/new", "--push_to_hub", "local/x"),
+        _record("--failure_rate above 1", "--failure_rate", "1.5", "--root", "{t}/new"),
+        _record("--failure_rate not a number", "--failure_rate", "half", "--root", "{t}/new"),
+        _record(
+            "--root a dataset recorded without failures, --failure_rate 0.5",
+            *("--failure_rate", "0.5", "--root", "{t}/ds"),
+            needs_recording=True,
+        ),
         Probe(validate, "a folder that does not exist", ("{t}/nowhere",), quick=True),
         Probe(validate, "a folder that is not a dataset", ("{t}/junk",)),
         Probe(

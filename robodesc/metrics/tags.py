@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 from dataset_builder.language import TagAccuracy, TagMetric, tag_correctness, tag_metrics
 from dataset_builder.language.metrics import OUTCOME_METRICS
+from dataset_builder.language.schema import is_failure
 
 TAG_METRIC_KEYS: tuple[str, ...] = tuple(m.value for m in TagMetric if m not in OUTCOME_METRICS)
 """action, agent, direction, object, color, quantity, object_color, all (Table 4.2 order)."""
@@ -75,6 +76,37 @@ def per_task_metrics(predictions: Sequence[str], tags: Sequence[str | dict]) -> 
     }
 
 
+def per_outcome_metrics(predictions: Sequence[str], tags: Sequence[str | dict]) -> dict[str, dict]:
+    """The tag metrics of the successful and of the failed episodes apart; ``{}`` without a failure.
+
+    A failure-aware captioner must name failures without naming successes worse, so the two are scored
+    on their own: ``{"success": {metric: %, "n": k}, "failed": {..., "per_phase": {phase: All %}}}``.
+    """
+    groups: dict[str, tuple[list[str], list[dict]]] = {"success": ([], []), "failed": ([], [])}
+    for p, t in zip(predictions, tags, strict=True):
+        t = parse_tags(t)
+        preds, group_tags = groups["failed" if is_failure(t) else "success"]
+        preds.append(p)
+        group_tags.append(t)
+    if not groups["failed"][0]:
+        return {}
+    keys = TAG_METRIC_KEYS + FAILURE_METRIC_KEYS
+    result = {}
+    for outcome, (preds, group_tags) in groups.items():
+        if preds:
+            scores = tag_metrics(preds, group_tags)
+            result[outcome] = {k: scores.get(k) for k in keys} | {"n": len(preds)}
+    if "success" in result and result["success"]["outcome"] is None:  # no sentence of them said "failed"
+        result["success"]["outcome"] = 100.0
+    phases: dict[str, list[bool]] = {}
+    failed_preds, failed_tags = groups["failed"]
+    for p, t in zip(failed_preds, failed_tags, strict=True):
+        phases.setdefault(str(t["failure"]), []).append(bool(tag_metrics([p], [t])["all"]))
+    result["failed"]["per_phase"] = {f: 100.0 * sum(v) / len(v) for f, v in sorted(phases.items())}
+    result["failed"]["phase_counts"] = {f: len(v) for f, v in sorted(phases.items())}
+    return result
+
+
 def per_item_correctness(predictions: Sequence[str], tags: Sequence[str | dict]) -> list[dict[str, bool]]:
     """Per prediction, which of its task's tags are right (for predictions.jsonl)."""
     return [tag_correctness(p, parse_tags(t)) for p, t in zip(predictions, tags, strict=True)]
@@ -125,6 +157,7 @@ __all__ = [
     "compute_tag_metrics",
     "parse_tags",
     "per_item_correctness",
+    "per_outcome_metrics",
     "per_task_metrics",
     "predicted_tag_accuracy",
     "predicted_tag_all",
