@@ -4,8 +4,8 @@ The camera and the arms are fixed and calibrated (`dataset_builder.world.camera.
 trace says where each gripper was in the image at every step. From it, per episode:
 
 - events: the first grasp (the first gripper to close, where and when), the held object's largest
-  turn from its grasp orientation (a pour's tilt: how far, when, and where the object's top then points),
-  its release;
+  turn from its grasp orientation (a pour's tilt: how far, how fast, when, and where the object's top then
+  points), its release;
 - a crop of the start frame around where the held object stood (at the first grasp, before anything
   moved) and one around the table point under the largest turn (a pour's bowl);
 - a Cartesian trace: both grip sites' positions and approach axes and how far each gripper has turned
@@ -41,6 +41,7 @@ GEOMETRY_NAMES = (
     "turn_target_y",
     "turn_top_z",
     "turn_deg",
+    "turn_rate",
     "turn_time",
     "turned_over_45",
     "turned_over_90",
@@ -105,6 +106,9 @@ def episode_grounding(
     turn = _turn_deg(rot[t_g, arm], rot[:, arm])
     turn[:t_g] = 0.0
     t_turn = int(np.argmax(turn))
+    # how fast the largest turn was made, from half of it to all of it (a full pour tilts faster)
+    t_half = min(_first(turn >= turn[t_turn] / 2, t_turn), t_turn)
+    rate = (turn[t_turn] - turn[t_half]) * fps / max(t_turn - t_half, 1) / 180.0
     t_rel = t_g + _first(~closed[t_g:, arm], n - 1 - t_g)
     t_other = _first(closed[:, 1 - arm], n - 1)
     held_at = np.array([grasp[0], grasp[1], 0.5 * (grasp[2] + TABLE_TOP_Z)])
@@ -114,7 +118,7 @@ def episode_grounding(
     target_at = np.array([mouth[0], mouth[1], TABLE_TOP_Z])
     feats = [
         *grasp, t_g / n, float(arm), opening[t_g, arm],
-        *target_at[:2], mouth[2], turn[t_turn] / 180.0, t_turn / n,
+        *target_at[:2], mouth[2], turn[t_turn] / 180.0, rate, t_turn / n,
         float(np.mean(turn > 45)), float(np.mean(turn > 90)),
         *pos[t_rel, arm], t_rel / n,
         *pos[t_other, 1 - arm], t_other / n,
@@ -157,7 +161,7 @@ def build_grounding(index: EpisodeIndex, frames: Tensor, progress: bool = True) 
     }
 
 
-GROUNDING_VERSION = "1"  # bump when what `episode_grounding` computes changes
+GROUNDING_VERSION = "2"  # bump when what `episode_grounding` computes changes
 
 
 class Grounding:

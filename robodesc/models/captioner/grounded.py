@@ -10,7 +10,9 @@ What was held and its colour are read from a crop of the start frame where the f
 own pixels, whatever the task. The crops are white-balanced against the table's colour in the same frame,
 and in training they are re-lit at random (`relight`), so a tinted or dimmed light changes little of
 what the classifiers see. Who acted, where and how much come from the joint/Cartesian trace encoding and
-the events' geometry.
+the events' geometry; each of those heads reads the geometry itself beside the trunk's hidden layer (a
+pour's quantity is a matter of how far and how fast it tilted, which the wide trace encoding drowned:
+without the skip the quantity head stayed at the majority class).
 """
 
 from __future__ import annotations
@@ -124,8 +126,9 @@ class RoleHeads(nn.Module):
         self.trunk = nn.Sequential(nn.Linear(trunk_dim, hidden), nn.ReLU(), nn.Dropout(dropout))
         self.drop = nn.Dropout(dropout)
         self.heads = nn.ModuleDict()
-        for role in self.roles:
-            width = crop_dim if crops and role in HELD_ROLES + TARGET_ROLES else hidden
+        self.geometry_dim = geometry_dim
+        for role in self.roles:  # a trace role reads the trunk's hidden layer and the geometry itself
+            width = crop_dim if crops and role in HELD_ROLES + TARGET_ROLES else hidden + geometry_dim
             self.heads[role.value] = nn.Linear(width, len(role_values(role)))
         for role, mask in admissible_masks().items():
             self.register_buffer(f"admissible_{role.value}", mask, persistent=False)
@@ -155,6 +158,8 @@ class RoleHeads(nn.Module):
             target: (B, 3, h', w') white-balanced crops under the largest turn (with ``crops``).
         """
         z = self.trunk(trunk)  # (B, hidden)
+        if self.geometry_dim:  # the standardised geometry, the trunk's last columns, straight to the heads
+            z = torch.cat([z, trunk[:, -self.geometry_dim :]], dim=1)  # (B, hidden + G)
         feats: dict[Role, Tensor] = {}
         if self.held is not None:
             h = self.drop(self.held(held))  # (B, crop_dim)
