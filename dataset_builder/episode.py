@@ -173,7 +173,54 @@ def run_episode(
         ValueError: `world` holds other objects than the condition's variant for this seed.
     """
     task = Task(task)
-    t_sim = t_render = 0.0
+    impl, spec, perturbation = _set_up(world, task, seed, choices, condition)
+    t0 = time.perf_counter()
+    world.step(world.state(), n=SETTLE_STEPS)
+    rec = _Recording()
+    success, reason, planned = False, "", True
+    log = StepLog()
+    trace = None if fault is None else Trace(watched_body(task, spec))
+    expert = impl.expert(world, spec, log, fault)
+    limit = impl.max_steps
+    if fault is not None:
+        expert, limit = _then_hold(expert, AFTER_FAULT), limit + AFTER_FAULT
+    try:
+        _step_through(world, expert, log, trace, rec, limit, record_every, render)
+        success, reason = impl.check_success(world, spec)
+        if world.unstable:  # MuJoCo reset the state mid-episode: whatever the check saw, it is no episode
+            success, reason, planned = False, "simulation unstable (NaN or huge joint acceleration)", False
+    except PlanningError as e:
+        reason, planned = f"planning failed: {e}", False
+    failure = None
+    if trace is not None and planned and not success:
+        failure = read_failure(task, impl, world, spec, trace, log.marks)
+    t_sim = time.perf_counter() - t0 - rec.render_s
+    if success:
+        tags = impl.tags(world, spec)
+    else:
+        tags = impl.failure_tags(world, spec, *failure) if failure is not None else {}
+    return Episode(
+        task=task,
+        spec=spec,
+        states=np.asarray(rec.states, np.float32).reshape(-1, 14),
+        actions=np.asarray(rec.actions, np.float32).reshape(-1, 14),
+        frames=np.asarray(rec.frames, np.uint8) if rec.frames else np.zeros((0, 0, 0, 3), np.uint8),
+        success=success,
+        reason=reason,
+        tags=tags,
+        timings={"sim_s": t_sim, "render_s": rec.render_s},
+        perturbation=perturbation,
+        steps=log.marks,
+        step_states=np.asarray(log.states, np.float32).reshape(-1, 14),
+        poses=rec.poses,
+        record_every=record_every,
+        fault=fault,
+        failure=failure,
+    )
+
+
+def _set_up(world, task: Task, seed: int, choices: Choices | None, condition: str):
+    """The task, spec and perturbation of `seed`, with `world` reset to them."""
     perturbation = draw_perturbation(condition, seed)
     if world.shapes.name != perturbation.variant:
         raise ValueError(
@@ -192,64 +239,37 @@ def run_episode(
     if perturbation.light is not None:
         world.set_lighting(perturbation.light)
     impl.reset_internal(world, spec, rng)
-    t0 = time.perf_counter()
-    world.step(world.state(), n=SETTLE_STEPS)
-    states, actions, frames, poses = [], [], [], []
-    success, reason = False, ""
-    log = StepLog()
-    trace = None if fault is None else Trace(watched_body(task, spec))
-    expert = impl.expert(world, spec, log, fault)
-    limit = impl.max_steps
-    if fault is not None:
-        expert, limit = _then_hold(expert, AFTER_FAULT), limit + AFTER_FAULT
-    planned = True
-    try:
-        for t, action in enumerate(expert):
-            log.stamp(t, world.state)
-            if t >= limit:
-                raise PlanningError(f"expert exceeded {impl.max_steps} steps")
-            if t % record_every == 0:
-                states.append(world.state())
-                poses.append(Poses.of(world.d))
-                actions.append(np.asarray(action, dtype=np.float32))
-                if render:
-                    t1 = time.perf_counter()
-                    frames.append(world.render())
-                    t_render += time.perf_counter() - t1
-            world.step(action)
-            if trace is not None:
-                trace.record(t, world)
-        success, reason = impl.check_success(world, spec)
-        if world.unstable:  # MuJoCo reset the state mid-episode: whatever the check saw, it is no episode
-            success, reason, planned = False, "simulation unstable (NaN or huge joint acceleration)", False
-    except PlanningError as e:
-        reason, planned = f"planning failed: {e}", False
-    failure = None
-    if trace is not None and planned and not success:
-        failure = read_failure(task, impl, world, spec, trace, log.marks)
-    t_sim = time.perf_counter() - t0 - t_render
-    if success:
-        tags = impl.tags(world, spec)
-    else:
-        tags = impl.failure_tags(world, spec, *failure) if failure is not None else {}
-    return Episode(
-        task=task,
-        spec=spec,
-        states=np.asarray(states, np.float32).reshape(-1, 14),
-        actions=np.asarray(actions, np.float32).reshape(-1, 14),
-        frames=np.asarray(frames, np.uint8) if frames else np.zeros((0, 0, 0, 3), np.uint8),
-        success=success,
-        reason=reason,
-        tags=tags,
-        timings={"sim_s": t_sim, "render_s": t_render},
-        perturbation=perturbation,
-        steps=log.marks,
-        step_states=np.asarray(log.states, np.float32).reshape(-1, 14),
-        poses=poses,
-        record_every=record_every,
-        fault=fault,
-        failure=failure,
-    )
+    return impl, spec, perturbation
+
+
+@dataclass
+class _Recording:
+    """What an episode recorded so far (kept when the expert fails mid-way)."""
+
+    states: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+    poses: list[Poses] = field(default_factory=list)
+    render_s: float = 0.0
+
+
+def _step_through(world, expert, log: StepLog, trace, rec: _Recording, limit, record_every, render) -> None:
+    """Steps `world` through the expert's actions into `rec`; PlanningError past `limit` steps."""
+    for t, action in enumerate(expert):
+        log.stamp(t, world.state)
+        if t >= limit:
+            raise PlanningError(f"expert exceeded {limit} steps")
+        if t % record_every == 0:
+            rec.states.append(world.state())
+            rec.poses.append(Poses.of(world.d))
+            rec.actions.append(np.asarray(action, dtype=np.float32))
+            if render:
+                t1 = time.perf_counter()
+                rec.frames.append(world.render())
+                rec.render_s += time.perf_counter() - t1
+        world.step(action)
+        if trace is not None:
+            trace.record(t, world)
 
 
 def _then_hold(actions, n: int):

@@ -190,8 +190,20 @@ def expert(world, spec, steps=None, fault=None) -> Actions:
     yield from mo.line(side, pour, R_pour, 50)
     world.release_particles()  # the contact physics again, to settle for the hold and flow at the tilt
     yield from mo.hold(5)
-    # 3. roll about the approach axis (wrist_3 only) in the direction that swings the opening to c, until
-    #    the plan's share of the particles has left the container; then back upright
+    yield from _tilt_and_back(world, spec, mo, plan, s)
+    # 4. a short rise away from the bowl, hold
+    mo.begin(StepKind.WITHDRAW, side)
+    yield from mo.line(side, pour + (0, 0, 0.05) - 0.04 * c, R_pour, 20)
+    yield from mo.hold(10)
+
+
+def _tilt_and_back(world, spec, mo: Motion, plan: PourPlan, s: float) -> Actions:
+    """3. The pour: tilt until the plan's share of the particles has left the container, then upright.
+
+    The roll is about the approach axis (wrist_3 only), in the direction (`s`, from `_pour_pose`) that
+    swings the opening to the bowl.
+    """
+    side = spec.agent
     q_up = mo.q[side].copy()
     sign = s * _joint_sign(mo, side, q_up)
     lo, hi = world.arms[side].lo[5], world.arms[side].hi[5]
@@ -217,10 +229,6 @@ def expert(world, spec, steps=None, fault=None) -> Actions:
         q_snap[5] += sign * max(0.0, tilt - plan.snap[0])
         yield from mo.move({side: q_snap}, plan.snap[1])
     yield from mo.move({side: q_up}, plan.back)
-    # 4. a short rise away from the bowl, hold
-    mo.begin(StepKind.WITHDRAW, side)
-    yield from mo.line(side, pour + (0, 0, 0.05) - 0.04 * c, R_pour, 20)
-    yield from mo.hold(10)
 
 
 def _out_fraction(world, spec) -> float:

@@ -36,7 +36,7 @@ from robodesc.models import RobodescModel
 @functools.lru_cache(maxsize=2)
 def shared_backbone(image_size: int):
     """The frozen EfficientNet-Lite0 at ``image_size``, loaded (and optimised) once per process."""
-    from robodesc.models.backbones import EfficientNetLite0Regions
+    from robodesc.data.regions import EfficientNetLite0Regions
 
     return EfficientNetLite0Regions(image_size=image_size)
 

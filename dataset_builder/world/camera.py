@@ -24,6 +24,17 @@ import numpy as np
 from dataset_builder.language.schema import Agent
 from dataset_builder.world.scene import FRONT_CAMERA
 
+RENDER_MSAA = 0  # offscreen multisamples (see `World.render`)
+
+
+def camera_options() -> mujoco.MjvOption:
+    """What the front camera shows: visual geoms only (collision geoms render as coloured robots)."""
+    opt = mujoco.MjvOption()
+    opt.geomgroup[0] = 0
+    opt.sitegroup[:] = 0
+    return opt
+
+
 # State layout (`World.state`): left arm first, 6 joint angles + 1 gripper opening per arm.
 STATE_ARMS = (Agent.LEFT, Agent.RIGHT)
 ARM_DOF = 6
@@ -125,8 +136,6 @@ class SceneGeometry:
         The same camera, size and visible geom groups as `World.render` (without multisampling, which would
         blend ids at the edges), so a mask is exactly the object's pixels in the stored frame.
         """
-        from dataset_builder.world.sim import RENDER_MSAA, camera_options
-
         if self._renderer is None:
             self.m.vis.quality.offsamples = RENDER_MSAA
             self._renderer = mujoco.Renderer(self.m, self.camera_size, self.camera_size)

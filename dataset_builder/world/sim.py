@@ -22,6 +22,7 @@ import numpy as np
 
 import dataset_builder.world  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from dataset_builder.language.schema import Agent, Color
+from dataset_builder.world.camera import RENDER_MSAA, SceneGeometry, camera_options
 from dataset_builder.world.carry import Carried
 from dataset_builder.world.indexing import Body, collision_groups, index_arms, index_body, to_servos
 from dataset_builder.world.objects import SceneShapes
@@ -49,7 +50,6 @@ def timestep_of(substeps: int) -> float:
 
 
 GRIPPER_CLOSED_CTRL = 0.8  # Robotiq85 finger_joint range 0..0.8 (0 = open)
-RENDER_MSAA = 0  # offscreen multisamples (see `World.render`)
 JOINT_NAMES = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3", "gripper")
 STATE_NAMES = [f"{side}_{j}" for side in ("left", "right") for j in JOINT_NAMES]
 
@@ -62,14 +62,6 @@ COLOR_RGBA: dict[Color, tuple[float, float, float, float]] = {
     Color.ORANGE: (1.00, 0.55, 0.05, 1.0),
 }
 PARK_Z = -2.0  # parked objects float (gravity-compensated, collisions off) under the floor, out of view
-
-
-def camera_options() -> mujoco.MjvOption:
-    """What the front camera shows: visual geoms only (collision geoms render as coloured robots)."""
-    opt = mujoco.MjvOption()
-    opt.geomgroup[0] = 0
-    opt.sitegroup[:] = 0
-    return opt
 
 
 @dataclass(frozen=True)
@@ -376,10 +368,8 @@ class World:
         return r.render().copy()
 
     @functools.cached_property
-    def geometry(self):
+    def geometry(self) -> SceneGeometry:
         """This world's `camera.SceneGeometry`: grip sites, projection and segmentation of its camera."""
-        from dataset_builder.world.camera import SceneGeometry
-
         return SceneGeometry(self, self.camera_size)
 
     def close(self) -> None:

@@ -177,7 +177,7 @@ def load_regions(
     """
 
     def build(full: EpisodeIndex, progress: bool) -> Tensor:
-        from robodesc.models.backbones import EfficientNetLite0Regions
+        from robodesc.data.regions import EfficientNetLite0Regions
 
         net = EfficientNetLite0Regions(image_size=image_size)
         out = []

@@ -161,7 +161,7 @@ def test_region_cache_is_built_once_beside_the_dataset(dataset_copy, monkeypatch
     assert first.shape == (4, 50, 1280) and first.dtype == torch.float16
 
     # Same as running the backbone directly on the episode's two frames.
-    from robodesc.models.backbones import EfficientNetLite0Regions
+    from robodesc.data.regions import EfficientNetLite0Regions
 
     direct = EfficientNetLite0Regions().extract(index.frames(2)).reshape(50, 1280)
     torch.testing.assert_close(first[2].float(), direct, atol=2e-2, rtol=1e-2)
@@ -170,7 +170,7 @@ def test_region_cache_is_built_once_beside_the_dataset(dataset_copy, monkeypatch
     def boom(*args, **kwargs):
         raise AssertionError("the backbone must not run when the cache is valid")
 
-    monkeypatch.setattr("robodesc.models.backbones.EfficientNetLite0Regions", boom)
+    monkeypatch.setattr("robodesc.data.regions.EfficientNetLite0Regions", boom)
     again = CaptionDataset(index.with_episodes([3, 1]), needs, progress=False).regions
     assert torch.equal(again, first[[3, 1]])
 

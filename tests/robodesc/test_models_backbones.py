@@ -2,8 +2,9 @@ import pytest
 import torch
 
 from robodesc.constants import BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
+from robodesc.data.regions import EfficientNetLite0Regions
 from robodesc.data.vocab import Vocabulary
-from robodesc.models.backbones import EfficientNetLite0Regions, SmallCNN
+from robodesc.models.backbones import SmallCNN
 from robodesc.models.captioner import CaptionerConfig, CaptionerModel
 
 torch.set_num_threads(1)

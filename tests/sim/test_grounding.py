@@ -10,8 +10,7 @@ from dataset_builder.grounding import MIN_PIXELS, things, vqa_rows
 from dataset_builder.language.schema import Task
 from dataset_builder.language.steps import TASK_STEPS, Role
 from dataset_builder.language.tagsets import other_agent
-from dataset_builder.world.camera import mask_box
-from dataset_builder.world.sim import RENDER_MSAA, camera_options
+from dataset_builder.world.camera import RENDER_MSAA, camera_options, mask_box
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 EVERY = 4  # 5 fps

@@ -21,7 +21,7 @@ from robodesc.constants import (
     BATCH_WHITE,
 )
 from robodesc.data.grounding import CARTESIAN_DIM
-from robodesc.models.backbones import EfficientNetLite0Regions
+from robodesc.data.regions import EfficientNetLite0Regions
 from robodesc.models.configuration import ModelConfig, RegionGrid
 
 

@@ -7,7 +7,7 @@ from enum import StrEnum
 from typing import ClassVar
 
 from robodesc.constants import BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS
-from robodesc.models.backbones import EfficientNetLite0Regions
+from robodesc.data.regions import EfficientNetLite0Regions
 from robodesc.models.configuration import ModelConfig, RegionGrid
 
 
