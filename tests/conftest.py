@@ -1,9 +1,10 @@
-"""Test-wide environment, shared example tags, and the `sim` marker of every test on a recorded dataset.
+"""Test-wide environment, example tags, the local Hub stand-in, and the `sim` marker of recording tests.
 
 The environment (offline hub, private caches, headless rendering, one thread) is set before anything
 imports mujoco, torch or huggingface_hub (pytest imports conftest first).
 """
 
+import hashlib
 import os
 import tempfile
 
@@ -37,3 +38,44 @@ def pytest_collection_modifyitems(config, items):
 def example_tags() -> dict[str, dict]:
     """One valid tag set per task (`tests/tag_examples.py`), keyed by task name."""
     return {task: dict(tags) for task, tags in tag_examples.BY_TASK.items()}
+
+
+@pytest.fixture
+def fake_hub(tmp_path, monkeypatch):
+    """A running FakeHub (tests/fakehub) with huggingface_hub pointed at it; stopped at teardown."""
+    from fakehub.server import running_fake_hub
+
+    with running_fake_hub(tmp_path / "hub", monkeypatch) as hub:
+        yield hub
+
+
+@pytest.fixture
+def no_backoff(monkeypatch):
+    """huggingface_hub retries 5xx answers with 1+2+4+8+8 s of sleep: keep the retries, skip the sleeps."""
+    import time
+
+    from huggingface_hub.utils import _http
+
+    class _Time:
+        def __getattr__(self, name):
+            return getattr(time, name)
+
+        @staticmethod
+        def sleep(_seconds):
+            pass
+
+    monkeypatch.setattr(_http, "time", _Time())
+
+
+@pytest.fixture
+def file_hashes():
+    """Factory: ``file_hashes(root)`` -> {path below root: sha256} of every file below ``root``."""
+
+    def hashes(root) -> dict[str, str]:
+        return {
+            p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in root.rglob("*")
+            if p.is_file()
+        }
+
+    return hashes

@@ -169,22 +169,19 @@ def make_twist_jar(name: str, shape: JarShape = JarShape()) -> CompositeBodyObje
     The lid angle relative to the jar is the hinge's qpos (joint `<name>_lid_hinge` after robosuite's
     naming), so success needs no pose arithmetic.
     """
-    body = CylinderObject(
-        name="body",
-        size=(shape.radius, shape.half_height),
-        rgba=NEUTRAL,
-        friction=GRASP_FRICTION,
-        density=500,
-        joints=None,
-    )
-    lid = CylinderObject(
-        name="lid",
-        size=(shape.lid_radius, shape.lid_half_height),
-        rgba=NEUTRAL,
-        friction=GRASP_FRICTION,
-        density=400,
-        joints=None,
-    )
+
+    def part(part_name: str, radius: float, half_height: float, density: float) -> CylinderObject:
+        return CylinderObject(
+            name=part_name,
+            size=(radius, half_height),
+            rgba=NEUTRAL,
+            friction=GRASP_FRICTION,
+            density=density,
+            joints=None,
+        )
+
+    body = part("body", shape.radius, shape.half_height, 500)
+    lid = part("lid", shape.lid_radius, shape.lid_half_height, 400)
     jar = CompositeBodyObject(
         name=name,
         objects=[body, lid],

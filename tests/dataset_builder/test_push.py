@@ -2,7 +2,6 @@ import hashlib
 import json
 
 import pytest
-from fakehub.server import running_fake_hub
 
 from dataset_builder import features as F
 from dataset_builder.push import PushError, main, push_dataset
@@ -12,46 +11,14 @@ pytestmark = pytest.mark.sim  # uses the recorded session dataset
 REPO = "robodesc/test-push"
 
 
-@pytest.fixture
-def fake_hub(tmp_path, monkeypatch):
-    with running_fake_hub(tmp_path / "hub", monkeypatch) as hub:
-        yield hub
-
-
-def _hashes(root):
-    return {
-        p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in root.rglob("*")
-        if p.is_file()
-    }
-
-
-@pytest.fixture
-def no_backoff(monkeypatch):
-    """huggingface_hub retries 5xx answers with 1+2+4+8+8 s of sleep: keep the retries, skip the sleeps."""
-    import time
-
-    from huggingface_hub.utils import _http
-
-    class _Time:
-        def __getattr__(self, name):
-            return getattr(time, name)
-
-        @staticmethod
-        def sleep(_seconds):
-            pass
-
-    monkeypatch.setattr(_http, "time", _Time())
-
-
-def test_push_then_load_back_from_the_hub(pick_exchange_recording, fake_hub, tmp_path):
+def test_push_then_load_back_from_the_hub(pick_exchange_recording, fake_hub, tmp_path, file_hashes):
     from lerobot.datasets import LeRobotDataset
 
     _, root, _ = pick_exchange_recording
-    before = _hashes(root)
+    before = file_hashes(root)
     url = push_dataset(root, REPO, decode_video=False)
     assert url == f"{fake_hub.url}/datasets/{REPO}"
-    assert _hashes(root) == before  # the push only reads the dataset folder
+    assert file_hashes(root) == before  # the push only reads the dataset folder
     assert list(fake_hub.refs(REPO, "dataset")["tags"]) == ["v3.0"]
 
     card = (fake_hub.files(REPO, "v3.0", "dataset") / "README.md").read_text()
@@ -65,7 +32,7 @@ def test_push_then_load_back_from_the_hub(pick_exchange_recording, fake_hub, tmp
     assert (
         (hub.num_episodes, hub.num_frames) == (local.num_episodes, local.num_frames) == (3, local.num_frames)
     )
-    downloaded = _hashes(tmp_path / "download")
+    downloaded = file_hashes(tmp_path / "download")
     assert {k: v for k, v in downloaded.items() if not k.startswith(".cache/")} == {
         **{k: v for k, v in before.items() if not k.startswith("images/")},
         "README.md": hashlib.sha256(card.encode()).hexdigest(),
@@ -83,28 +50,28 @@ def test_push_then_load_back_from_the_hub(pick_exchange_recording, fake_hub, tmp
 
 
 def test_failed_commit_reports_and_leaves_the_dataset_intact(
-    pick_exchange_recording, fake_hub, no_backoff, capsys
+    pick_exchange_recording, fake_hub, no_backoff, capsys, file_hashes
 ):
     _, root, _ = pick_exchange_recording
-    before = _hashes(root)
+    before = file_hashes(root)
     fake_hub.fail["commit"] = 500
     assert main([str(root), "--repo-id", REPO, "--no-video"]) == 1
     err = capsys.readouterr().err
     assert f"dataset repo {REPO}" in err and "committing files" in err and "answered 500" in err
     assert "local dataset is unchanged" in err
-    assert _hashes(root) == before
+    assert file_hashes(root) == before
     assert fake_hub.refs(REPO, "dataset")["tags"] == {}  # never tagged: loaders do not see a partial upload
     assert sum(r[1] == "commit" for r in fake_hub.requests) > 1  # retried before giving up
 
 
-def test_unreachable_hub_fails_clearly(pick_exchange_recording, fake_hub):
+def test_unreachable_hub_fails_clearly(pick_exchange_recording, fake_hub, file_hashes):
     _, root, _ = pick_exchange_recording
-    before = _hashes(root)
+    before = file_hashes(root)
     fake_hub.stop()
     with pytest.raises(PushError, match=r"robodesc/test-push .* creating the repository .*ConnectError") as e:
         push_dataset(root, REPO, decode_video=False)
     assert not e.value.refused
-    assert _hashes(root) == before
+    assert file_hashes(root) == before
 
 
 def test_no_token_refuses_before_any_request(
@@ -166,17 +133,17 @@ def test_record_push_to_hub_uploads_after_recording(record_cli, fake_hub, capsys
 
 
 def test_record_push_failure_keeps_the_recording(
-    pick_exchange_recording, record_cli, fake_hub, no_backoff, capsys
+    pick_exchange_recording, record_cli, fake_hub, no_backoff, capsys, file_hashes
 ):
     _, root, _ = pick_exchange_recording
-    before = _hashes(root)
+    before = file_hashes(root)
     fake_hub.fail["preupload"] = 503
     run, _ = record_cli
     assert run("--push_to_hub", REPO) == 3
     err = capsys.readouterr().err
     assert "answered 503" in err and f"The recording at {root} is complete and kept" in err
     assert f"python -m dataset_builder.push {root} --repo-id {REPO}" in err
-    assert _hashes(root) == before
+    assert file_hashes(root) == before
 
 
 def test_record_push_to_hub_without_token_stops_before_recording(record_cli, fake_hub, monkeypatch, capsys):
@@ -187,7 +154,7 @@ def test_record_push_to_hub_without_token_stops_before_recording(record_cli, fak
 
 
 def test_an_incomplete_dataset_is_refused_not_repaired_from_the_hub(
-    pick_exchange_recording, fake_hub, tmp_path
+    pick_exchange_recording, fake_hub, tmp_path, file_hashes
 ):
     import shutil
 
@@ -195,8 +162,8 @@ def test_an_incomplete_dataset_is_refused_not_repaired_from_the_hub(
     shutil.copytree(pick_exchange_recording[1], root)
     push_dataset(root, REPO, decode_video=False)  # the Hub now holds the complete dataset
     (root / "data" / "chunk-000" / "file-000.parquet").unlink()
-    before, n_requests = _hashes(root), len(fake_hub.requests)
+    before, n_requests = file_hashes(root), len(fake_hub.requests)
     with pytest.raises(PushError, match="is incomplete") as e:
         push_dataset(root, REPO, decode_video=False)
     assert e.value.refused and len(fake_hub.requests) == n_requests  # lerobot did not fetch the missing file
-    assert _hashes(root) == before
+    assert file_hashes(root) == before

@@ -7,6 +7,7 @@ import random
 import re
 
 import pytest
+from tag_examples import PICK
 
 from dataset_builder.language import MISSING, Task, all_tag_sets, sample_tags
 from dataset_builder.language.step_sentences import (
@@ -20,14 +21,6 @@ from dataset_builder.language.steps import TASK_STEPS, Role, Step, StepKind, Ste
 from dataset_builder.language.tagsets import other_agent
 
 TASKS = list(Task)
-PICK = {
-    "task": "pick",
-    "action": "pick",
-    "agent": "left robot",
-    "color": "red",
-    "object": "mug",
-    "direction": "front",
-}
 
 
 def _steps(tags: dict) -> list[Step]:

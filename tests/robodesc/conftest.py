@@ -109,6 +109,23 @@ def trained_checkpoint(recorded: RecordedDatasets, tmp_path_factory: pytest.Temp
     return result.checkpoint
 
 
+@pytest.fixture(scope="session")
+def evaluated(trained_checkpoint: Path, recorded: RecordedDatasets, tmp_path_factory: pytest.TempPathFactory):
+    """(results, output folder) of ``robodesc.evaluate`` on the test split with ``trained_checkpoint``."""
+    from robodesc.data import DatasetConfig
+    from robodesc.evaluate import EvalConfig, evaluate
+
+    out = tmp_path_factory.mktemp("robodesc_eval")
+    cfg = EvalConfig(
+        checkpoint=str(trained_checkpoint),
+        dataset=DatasetConfig(root=str(recorded.test)),
+        output_dir=str(out),
+        n_passes=20,
+        progress=False,
+    )
+    return evaluate(cfg), out
+
+
 @pytest.fixture
 def tiny_config(recorded: RecordedDatasets):
     """Factory: ``tiny_config(output_dir, **overrides)`` -> TrainConfig on the recorded datasets."""

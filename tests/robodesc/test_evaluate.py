@@ -16,19 +16,6 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 TABLE_HEADER = "| Model | Action | Agent | Direction | Object | Color | Quantity | Object & Color | All |"
 
 
-@pytest.fixture(scope="module")
-def evaluated(trained_checkpoint, recorded, tmp_path_factory):
-    out = tmp_path_factory.mktemp("robodesc_eval")
-    cfg = EvalConfig(
-        checkpoint=str(trained_checkpoint),
-        dataset=DatasetConfig(root=str(recorded.test)),
-        output_dir=str(out),
-        n_passes=20,
-        progress=False,
-    )
-    return evaluate(cfg), out
-
-
 def test_results_json_has_tag_and_caption_metrics(evaluated):
     results, out = evaluated
     on_disk = json.loads((out / "results.json").read_text())

@@ -10,7 +10,8 @@ import json
 
 import pytest
 import torch
-from test_models_captioner import TAGS, _overfit, make_batch
+from tag_examples import CAPTION_TAGS
+from test_models_captioner import _overfit, make_batch
 
 from dataset_builder.language import generate, parse
 from dataset_builder.language.roles import OUTCOME_ROLES, delexicalize
@@ -19,17 +20,17 @@ from robodesc.data.dataset import role_targets
 from robodesc.data.vocab import Vocabulary
 from robodesc.models.captioner import CaptionerConfig, CaptionerModel
 
-DROPPED = {**TAGS[0], "outcome": "failed", "failure": "carry", "result": "dropped"}
-SPILLED = {k: v for k, v in TAGS[3].items() if k != "quantity"} | {
+DROPPED = {**CAPTION_TAGS[0], "outcome": "failed", "failure": "carry", "result": "dropped"}
+SPILLED = {k: v for k, v in CAPTION_TAGS[3].items() if k != "quantity"} | {
     "outcome": "failed", "failure": "pour", "result": "spilled",
 }  # fmt: skip
-EPISODES = [DROPPED, TAGS[1], TAGS[2], SPILLED]
+EPISODES = [DROPPED, CAPTION_TAGS[1], CAPTION_TAGS[2], SPILLED]
 
 
 def test_outcome_heads_come_with_failures_in_the_training_data():
     vocab = Vocabulary.build(["a b"])
     base = CaptionerConfig(vocab_size=len(vocab))
-    plain = base.for_training_data(len(vocab), [json.dumps(t) for t in TAGS])
+    plain = base.for_training_data(len(vocab), [json.dumps(t) for t in CAPTION_TAGS])
     with_failures = base.for_training_data(len(vocab), [json.dumps(t) for t in EPISODES])
     assert with_failures.outcome_roles and not plain.outcome_roles
     outcome = {r.value for r in OUTCOME_ROLES}

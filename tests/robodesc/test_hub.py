@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import pytest
 import torch
-from fakehub.server import running_fake_hub
 from huggingface_hub.errors import EntryNotFoundError
 from safetensors.torch import load_file
 
@@ -23,60 +21,18 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture
-def fake_hub(tmp_path, monkeypatch):
-    with running_fake_hub(tmp_path / "hub", monkeypatch) as hub:
-        yield hub
-
-
-@pytest.fixture
-def no_backoff(monkeypatch):
-    """huggingface_hub retries 5xx answers with 1+2+4+8+8 s of sleep: keep the retries, skip the sleeps."""
-    import time
-
-    from huggingface_hub.utils import _http
-
-    class _Time:
-        def __getattr__(self, name):
-            return getattr(time, name)
-
-        @staticmethod
-        def sleep(_seconds):
-            pass
-
-    monkeypatch.setattr(_http, "time", _Time())
-
-
-@pytest.fixture(scope="module")
-def evaluated(trained_checkpoint, recorded, tmp_path_factory) -> Path:
+def results_json(evaluated) -> Path:
     """results.json (tag + caption metrics, figures) of the session's tiny trained checkpoint."""
-    out = tmp_path_factory.mktemp("hub_eval")
-    cfg = EvalConfig(
-        checkpoint=str(trained_checkpoint),
-        dataset=DatasetConfig(root=str(recorded.test)),
-        output_dir=str(out),
-        n_passes=5,
-        n_examples=1,
-        progress=False,
-    )
-    evaluate(cfg)
-    return out / "results.json"
+    return evaluated[1] / "results.json"
 
 
-def _hashes(root: Path) -> dict[str, str]:
-    return {
-        p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in root.rglob("*")
-        if p.is_file()
-    }
-
-
-def test_push_then_load_back(trained_checkpoint, evaluated, fake_hub, tmp_path):
-    before = _hashes(trained_checkpoint)
-    url = push_model(trained_checkpoint, REPO, results=evaluated)
+def test_push_then_load_back(trained_checkpoint, results_json, fake_hub, tmp_path, file_hashes):
+    before = file_hashes(trained_checkpoint)
+    url = push_model(trained_checkpoint, REPO, results=results_json)
     assert url == f"{fake_hub.url}/{REPO}"
-    assert _hashes(trained_checkpoint) == before  # only read
+    assert file_hashes(trained_checkpoint) == before  # only read
     files = fake_hub.files(REPO)
-    results = json.loads(evaluated.read_text())
+    results = json.loads(results_json.read_text())
     figures = {f"figures/{Path(p).name}" for p in results["figures"].values()}
     uploaded = {p.relative_to(files).as_posix() for p in files.rglob("*") if p.is_file()}
     assert (
@@ -125,18 +81,18 @@ def test_m2t_round_trips_through_the_hub(fake_hub, tmp_path):
 
 
 def test_failed_commit_reports_and_leaves_the_checkpoint_intact(
-    trained_checkpoint, evaluated, fake_hub, no_backoff, capsys
+    trained_checkpoint, results_json, fake_hub, no_backoff, capsys, file_hashes
 ):
-    before = _hashes(trained_checkpoint)
+    before = file_hashes(trained_checkpoint)
     fake_hub.fail["commit"] = 500
     rc = main(
-        ["push", "--checkpoint", str(trained_checkpoint), "--repo-id", REPO, "--results", str(evaluated)]
+        ["push", "--checkpoint", str(trained_checkpoint), "--repo-id", REPO, "--results", str(results_json)]
     )
     assert rc == 1
     err = capsys.readouterr().err
     assert f"model repo {REPO}" in err and "committing files" in err and "answered 500" in err
     assert "checkpoint is unchanged" in err
-    assert _hashes(trained_checkpoint) == before
+    assert file_hashes(trained_checkpoint) == before
     assert sum(r[1] == "commit" for r in fake_hub.requests) > 1  # retried before giving up
     with pytest.raises(EntryNotFoundError):  # the repo was created, but nothing was committed to it
         from_pretrained(REPO)

@@ -7,6 +7,7 @@ import json
 
 import pytest
 import torch
+from tag_examples import CAPTIONS
 from torch.nn import functional as F  # noqa: N812
 
 from robodesc.constants import BATCH_JOINTS, BATCH_REGIONS, BATCH_TOKENS, CONFIG_FILE
@@ -19,12 +20,6 @@ from robodesc.models.m2t import M2TConfig, M2TModality, M2TModel
 
 torch.set_num_threads(1)
 
-CAPTIONS = [
-    "the left robot took the red mug from the front of the table",
-    "the blue mug was handed to the right robot",
-    "a jar lid was turned by the right robot",
-    "the green bottle was partially poured by the left robot into the small gray circular bowl at the back",
-]
 VOCAB = Vocabulary.build(CAPTIONS)
 
 

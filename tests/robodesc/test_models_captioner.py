@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import pytest
 import torch
+from tag_examples import CAPTION_TAGS, CAPTIONS
 
 from robodesc.constants import (
     BATCH_GEOMETRY,
@@ -29,22 +30,6 @@ from robodesc.models.captioner import CaptionerConfig, CaptionerModel, Modality
 
 torch.set_num_threads(1)
 
-CAPTIONS = [
-    "the left robot took the red mug from the front of the table",
-    "the blue mug was handed to the right robot",
-    "a jar lid was turned by the right robot",
-    "the green bottle was partially poured by the left robot into the small gray circular bowl at the back",
-]
-# Tags of the four captions (the role heads' targets in a grounded batch).
-TAGS = [
-    {"task": "pick", "action": "pick", "agent": "left robot", "color": "red", "object": "mug",
-     "direction": "front"},
-    {"task": "exchange", "action": "exchange", "agent1": "left robot", "agent2": "right robot",
-     "color": "blue", "object": "mug"},
-    {"task": "twist", "action": "twist", "agent": "right robot", "object": "jar lid"},
-    {"task": "pour", "action": "pour", "agent": "left robot", "color1": "green", "object1": "bottle",
-     "color2": "gray", "object2": "small circular bowl", "direction": "back", "quantity": "partially"},
-]  # fmt: skip
 VOCAB = Vocabulary.build(CAPTIONS)
 COMBOS = [(m, b) for m in ("both", "control", "image") for b in ("efficientnet_lite0", "cnn")]
 
@@ -78,7 +63,9 @@ def make_batch(config: CaptionerConfig, B: int = 4, seed: int = 0) -> dict[str, 
     }
     if config.grounded:
         batch[BATCH_GEOMETRY] = torch.randn(B, len(GEOMETRY_NAMES), generator=g)
-        batch[BATCH_ROLES] = torch.stack([role_targets(json.dumps(TAGS[i % len(TAGS)])) for i in range(B)])
+        batch[BATCH_ROLES] = torch.stack(
+            [role_targets(json.dumps(CAPTION_TAGS[i % len(CAPTION_TAGS)])) for i in range(B)]
+        )
         batch[BATCH_HELD] = torch.randint(
             0, 256, (B, 3, HELD_CROP, HELD_CROP), generator=g, dtype=torch.uint8
         )
@@ -530,8 +517,8 @@ def test_grounded_model_writes_open_slots_and_fills_them_with_its_roles():
     from dataset_builder.language import generate, parse
     from dataset_builder.language.roles import delexicalize
 
-    sentences = [generate(t, seed=0).canonical for t in TAGS]
-    opened = [delexicalize(s, t) for s, t in zip(sentences, TAGS, strict=True)]
+    sentences = [generate(t, seed=0).canonical for t in CAPTION_TAGS]
+    opened = [delexicalize(s, t) for s, t in zip(sentences, CAPTION_TAGS, strict=True)]
     vocab = Vocabulary.build(opened)
     assert "<object>" in vocab and "mug" not in vocab  # values never enter the decoder's vocabulary
     config = CaptionerConfig(n_joint_steps=16, vocab_size=len(vocab), hidden=64, embed_dim=32, dropout=0.0)
@@ -540,8 +527,8 @@ def test_grounded_model_writes_open_slots_and_fills_them_with_its_roles():
     model, batch, scalars, step = _overfit(config, steps=400, vocab=vocab, batch=batch)
     assert scalars["caption_loss"] < 0.05 and scalars["role_loss"] < 0.05, scalars
     assert model.generate(batch, strategy="beam") == [s.rstrip(".") for s in sentences]  # no punctuation
-    assert [parse(s) for s in model.generate(batch)] == TAGS
-    assert model.predict_tags(batch) == TAGS
+    assert [parse(s) for s in model.generate(batch)] == CAPTION_TAGS
+    assert model.predict_tags(batch) == CAPTION_TAGS
 
 
 def test_relighting_changes_training_crops_only():
