@@ -112,7 +112,7 @@ def check_steps(e: int, ep: dict, tags: dict, add: Report) -> None:
 
 def check_boxes(e: int, ep: dict, centres: dict | None, size: int, add: Report) -> None:
     """Every bbox inside the frame and holding its object's projected centre."""
-    from dataset_builder.world.camera import scene_geometry
+    from dataset_builder.world.sim import scene_geometry
 
     frame_of = {t: i for i, t in enumerate(ep["timestamps"])}
     for row in ep["events"]:

@@ -74,11 +74,7 @@ MAX_FUNCTION_LINES = 80
 
 # Known violations in files that another change is editing, each with its fix. Every other violation
 # fails, and so does an entry here that is gone (remove it then).
-PENDING_EDGES = {
-    # camera.scene_geometry compiles a World (lazy import); it belongs in sim.py, which then owns the only
-    # edge, once robodesc/data/grounding.py (lines 144 and 210) imports it from there.
-    ("dataset_builder.world.camera", "dataset_builder.world.sim"): "scene_geometry -> sim.py",
-}
+PENDING_EDGES: dict[tuple[str, str], str] = {}
 PENDING_OVERSIZED = {
     ("scripts/bad_inputs.py", "_probes"): "96 lines: split the probe table from the probes",
 }

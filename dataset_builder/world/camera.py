@@ -15,7 +15,6 @@ so pixel (i, j) of an image array covers u in [j, j + 1) and v in [i, i + 1).
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import mujoco
@@ -164,14 +163,3 @@ def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     if not len(rows):
         return None
     return int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1
-
-
-@functools.cache
-def scene_geometry(camera_size: int = 128) -> SceneGeometry:
-    """This process's `SceneGeometry` of the standard scene, compiled on first use (~3 s).
-
-    Only the arms and the camera are compiled: objects move neither the grip sites nor the camera.
-    """
-    from dataset_builder.world.sim import World
-
-    return SceneGeometry(World(include=(), camera_size=camera_size), camera_size)

@@ -380,3 +380,12 @@ class World:
             with contextlib.suppress(Exception):
                 self._renderer.close()
             self._renderer = None
+
+
+@functools.cache
+def scene_geometry(camera_size: int = 128) -> SceneGeometry:
+    """This process's `SceneGeometry` of the standard scene, compiled on first use (~3 s).
+
+    Only the arms and the camera are compiled: objects move neither the grip sites nor the camera.
+    """
+    return SceneGeometry(World(include=(), camera_size=camera_size), camera_size)

@@ -141,7 +141,7 @@ def build_grounding(index: EpisodeIndex, frames: Tensor, progress: bool = True) 
     The Cartesian traces have each episode's own length; they are returned concatenated with their
     offsets (`cartesian`, `cartesian_offsets`), as the cache stores them.
     """
-    from dataset_builder.world.camera import scene_geometry
+    from dataset_builder.world.sim import scene_geometry
 
     geometry = scene_geometry(int(frames.shape[-1]))
     out: dict[str, list] = {k: [] for k in ("held", "target", "white", "geometry", "cartesian")}
@@ -207,7 +207,7 @@ def example_grounding(
         fps: Frame rate of the trace.
         camera_size: Side of the frames the projection is for (the start frame's, when given).
     """
-    from dataset_builder.world.camera import scene_geometry
+    from dataset_builder.world.sim import scene_geometry
 
     frame = None if start is None else start.permute(1, 2, 0).numpy()
     g = episode_grounding(states.numpy(), frame, fps, scene_geometry(camera_size))

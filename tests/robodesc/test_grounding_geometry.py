@@ -3,7 +3,7 @@
 import numpy as np
 import torch
 
-from dataset_builder.world.camera import scene_geometry
+from dataset_builder.world.sim import scene_geometry
 from robodesc.data.grounding import GEOMETRY_NAMES, episode_grounding
 from robodesc.models.captioner.grounded import RoleHeads
 

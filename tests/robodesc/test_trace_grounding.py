@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from dataset_builder.episode import WorldPool, run_episode
-from dataset_builder.world.camera import scene_geometry
+from dataset_builder.world.sim import scene_geometry
 from robodesc.data.grounding import GEOMETRY_NAMES, HELD_CROP, episode_grounding
 
 pytestmark = pytest.mark.sim

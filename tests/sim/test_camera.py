@@ -4,7 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from dataset_builder.world.camera import STATE_ARMS, scene_geometry
+from dataset_builder.world.camera import STATE_ARMS
+from dataset_builder.world.sim import scene_geometry
 from dataset_builder.world.sim import World
 
 pytestmark = pytest.mark.sim
