@@ -17,8 +17,9 @@ from pathlib import Path
 
 from cards.language_summary import EXAMPLE, draw_vqa_example, language_rows, style_counts
 from dataset_builder import features as F
-from dataset_builder.outcomes import OUTCOMES_FILE, failure_counts
+from dataset_builder.outcomes import OUTCOMES_FILE, episode_tags, failure_counts
 from dataset_builder.provenance import integrator_of
+from dataset_builder.rollout import is_rollout, rollout_outcomes
 
 LICENSE = "apache-2.0"
 
@@ -45,24 +46,15 @@ def card_fields(root: Path) -> dict:
     rc = prov["record_config"]
     per_task: Counter = Counter()
     per_tag: dict[str, Counter] = defaultdict(Counter)
-    example = None
-    seen = set()
-    tags_of: dict[int, dict] = {}
-    for path in sorted((root / "data").rglob("*.parquet")):
-        t = pq.read_table(path, columns=["episode_index", F.TAGS])
-        for e, tags_json in zip(
-            t.column("episode_index").to_pylist(), t.column(F.TAGS).to_pylist(), strict=True
-        ):
-            if e in seen:
-                continue
-            seen.add(e)
-            tags = json.loads(tags_json)
-            tags_of[e] = tags
-            example = example or tags
-            per_task[tags["task"]] += 1
-            for k, v in tags.items():
-                if k not in ("task", "action"):
-                    per_tag[k][v] += 1
+    unlabeled = is_rollout(root)
+    # without language: the outcome lines (task, and a failure's phase and result), no tags to count
+    tags_of = rollout_outcomes(root) if unlabeled else episode_tags(root)
+    example = None if unlabeled else next(iter(tags_of.values()), None)
+    for tags in tags_of.values():
+        per_task[tags["task"]] += 1
+        for k, v in tags.items():
+            if k not in ("task", "action") and not unlabeled:
+                per_tag[k][v] += 1
     tasks_df = pq.read_table(root / "meta" / "tasks.parquet").to_pandas()
     example_task = str(tasks_df.index[0] if "task" not in tasks_df.columns else tasks_df["task"].iloc[0])
     from dataset_builder.conditions import ABOUT
@@ -87,6 +79,7 @@ def card_fields(root: Path) -> dict:
         "condition_about": ABOUT.get(condition, ""),
         "objects": rc["objects"].split(",") if rc["objects"] != "all" else ["all five"],
         "colors": rc["colors"].split(",") if rc["colors"] != "all" else ["all six"],
+        "unlabeled": unlabeled,  # `--language false`: a policy rollout's dataset
         "per_task": dict(sorted(per_task.items())),
         "per_tag": {k: dict(sorted(v.items())) for k, v in sorted(per_tag.items())},
         "failures": failure_counts(tags_of),  # {} without failures: the card as before

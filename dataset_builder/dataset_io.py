@@ -52,7 +52,7 @@ def open_dataset(cfg: RecordConfig, prov: dict | None):
     ds = LeRobotDataset.create(
         cfg.repo_id,
         fps=cfg.fps,
-        features=F.features(cfg.camera_size),
+        features=F.features(cfg.camera_size, language=cfg.language),
         root=root,
         robot_type=F.ROBOT_TYPE,
         use_videos=True,
@@ -122,7 +122,11 @@ def skip_noop_embedding() -> Iterator[None]:
 
 
 def write_episode(ds, ep, captions) -> None:
-    """Appends one successful episode to the dataset."""
+    """Appends one episode to the dataset: `captions.canonical` is its task.
+
+    A dataset without tags and captions (`--language false`) gets neither; its `captions` are those of
+    the intended instruction (`dataset_builder.rollout`).
+    """
     from dataset_builder.memory_frames import frames_in_memory
     from dataset_builder.pixel_stats import count_pixel_stats
 
@@ -132,6 +136,7 @@ def write_episode(ds, ep, captions) -> None:
     # A resumed dataset already declares lerobot's language columns; they are filled after finalize()
     # (lerobot drops values given at record time), so frames carry None for them.
     language = {k: None for k in ds.features if ds.features[k]["dtype"] == "language"}
+    labels = {F.TAGS: tags, F.CAPTIONS: caps} if F.TAGS in ds.features else {}
     with frames_in_memory():  # the frames reach the encoder without a PNG round trip
         for t in range(len(ep.states)):
             ds.add_frame(
@@ -140,8 +145,7 @@ def write_episode(ds, ep, captions) -> None:
                     F.OBS_STATE: ep.states[t],
                     F.ACTION: ep.actions[t],
                     F.OBS_IMAGE: ep.frames[t],
-                    F.TAGS: tags,
-                    F.CAPTIONS: caps,
+                    **labels,
                     F.SEED: seed,
                     F.TASK: captions.canonical,
                 }

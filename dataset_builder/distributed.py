@@ -251,6 +251,7 @@ def merge_shards(cfg) -> Path:
     from dataset_builder.language_rows import merge_sidecars, write_language_rows
     from dataset_builder.outcomes import write_outcomes
     from dataset_builder.provenance import check_same_physics, write_provenance
+    from dataset_builder.rollout import OUTCOME_LINES
 
     root = cfg.dataset_root()
     shards = shard_configs(cfg)
@@ -290,8 +291,12 @@ def merge_shards(cfg) -> Path:
 
     total = LeRobotDatasetMetadata(cfg.repo_id, root=root).total_episodes
     write_provenance(root, cfg, episodes_done=total, next_slot=cfg.slots().stop)
-    merge_sidecars([s.dataset_root() for s in shards], root)  # episode indices changed, seeds did not
-    write_language_rows(root)
+    # episode indices changed, seeds did not
+    if cfg.language:
+        merge_sidecars([s.dataset_root() for s in shards], root)
+        write_language_rows(root)
+    else:
+        merge_sidecars([s.dataset_root() for s in shards], root, name=OUTCOME_LINES)
     write_outcomes(root)  # episode indices changed in the merge
     write_dataset_card(root)
     return root

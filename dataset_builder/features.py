@@ -67,9 +67,12 @@ def encoder_for(info: dict | None = None):
     return RGBEncoderConfig(vcodec=CODEC, crf=CRF, preset=PRESET)
 
 
-def features(camera_size: int = 128) -> dict[str, dict]:
-    """The `features` argument of `LeRobotDataset.create` for a given camera size."""
-    return {
+def features(camera_size: int = 128, language: bool = True) -> dict[str, dict]:
+    """The `features` argument of `LeRobotDataset.create` for a given camera size.
+
+    `language=False` (a policy rollout, `--language false`): no tags and captions.
+    """
+    out = {
         OBS_STATE: {"dtype": "float32", "shape": (14,), "names": list(STATE_NAMES)},
         ACTION: {"dtype": "float32", "shape": (14,), "names": list(STATE_NAMES)},
         OBS_IMAGE: {
@@ -81,6 +84,9 @@ def features(camera_size: int = 128) -> dict[str, dict]:
         CAPTIONS: {"dtype": "string", "shape": (1,), "names": None},
         SEED: {"dtype": "int64", "shape": (1,), "names": None},
     }
+    return out if language else {k: v for k, v in out.items() if k not in LABELS}
 
 
+LABELS = (TAGS, CAPTIONS)  # what a recording without language (`--language false`) lacks
 REQUIRED_KEYS = (OBS_STATE, ACTION, OBS_IMAGE, TAGS, CAPTIONS, SEED)
+ROLLOUT_KEYS = tuple(k for k in REQUIRED_KEYS if k not in LABELS)

@@ -119,9 +119,12 @@ def episode_language(world, ep, fps: int) -> dict:
     return {"seed": int(ep.seed), "persistent": persistent, "events": events, "centres": centres}
 
 
-def append_language(root: str | Path, line: dict) -> None:
-    """Appends an episode's line to the dataset's `SIDECAR` (before the episode itself is saved)."""
-    path = Path(root) / "meta" / SIDECAR
+def append_language(root: str | Path, line: dict, name: str = SIDECAR) -> None:
+    """Appends an episode's line to the dataset's `SIDECAR` (before the episode itself is saved).
+
+    `name`: another per-seed file of meta/ (`dataset_builder.rollout.OUTCOME_LINES`).
+    """
+    path = Path(root) / "meta" / name
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("a", encoding="utf-8") as f:
         f.write(json.dumps(line, separators=(",", ":")) + "\n")
@@ -146,12 +149,12 @@ def read_language(root: str | Path) -> dict[int, dict]:
     return read_keyed_lines(Path(root) / "meta" / SIDECAR, "seed")
 
 
-def merge_sidecars(shards: list[Path], root: Path) -> None:
-    """Concatenates the shards' `SIDECAR` files into the merged dataset at `root`."""
-    path = Path(root) / "meta" / SIDECAR
+def merge_sidecars(shards: list[Path], root: Path, name: str = SIDECAR) -> None:
+    """Concatenates the shards' `SIDECAR` files (or the per-seed file `name`) into the dataset at `root`."""
+    path = Path(root) / "meta" / name
     with path.open("w", encoding="utf-8") as out:
         for shard in shards:
-            for line in read_language(shard).values():
+            for line in read_keyed_lines(Path(shard) / "meta" / name, "seed").values():
                 out.write(json.dumps(line, separators=(",", ":")) + "\n")
 
 

@@ -13,7 +13,9 @@ result}}}`), so that a policy can be trained on its successes alone while a capt
 
 or `LeRobotDataset(repo_id, root=root, episodes=success_episodes(root))`, which also works on datasets
 without the file (every episode a success). The file is written from the data after every recording
-and merge, so episode indices are the dataset's own.
+and merge, so episode indices are the dataset's own. A recording without language (`--language false`,
+`dataset_builder.rollout`) has no tags: its file is written from the outcome lines the recorder kept per
+seed, always, failures or not.
 """
 
 from __future__ import annotations
@@ -63,12 +65,17 @@ def failure_counts(tags_of: dict[int, dict]) -> dict[str, dict[str, int]]:
 def write_outcomes(root: str | Path) -> Path | None:
     """Writes `meta/OUTCOMES_FILE` where the dataset holds failures (removes a stale one otherwise).
 
+    A dataset without language always gets it (its outcome lines, `rollout.rollout_outcomes`).
+
     Returns:
         Its path, or None for a dataset of successes only (whose meta is as before failures existed).
     """
+    from dataset_builder.rollout import is_rollout, rollout_outcomes
+
     path = Path(root) / "meta" / OUTCOMES_FILE
-    content = outcomes(episode_tags(root))
-    if not content["failed"]:
+    rollout = is_rollout(root)
+    content = outcomes(rollout_outcomes(root) if rollout else episode_tags(root))
+    if not content["failed"] and not rollout:
         path.unlink(missing_ok=True)
         return None
     path.write_text(json.dumps(content, indent=1))

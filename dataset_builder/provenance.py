@@ -50,6 +50,7 @@ def comparable_settings(record_config: dict) -> dict:
         "condition": record_config.get("condition") or "standard",
         "carry_particles": record_config.get("carry_particles", False),
         "failure_rate": record_config.get("failure_rate", 0.0),  # datasets before failures: none
+        "language": record_config.get("language", True),  # datasets before `--language`: with it
     }
 
 
@@ -166,12 +167,14 @@ def _versions() -> dict[str, str]:
 def _record_config(cfg: RecordConfig) -> dict:
     """The config as provenance keeps it.
 
-    A recording without failures names no failure rate: its provenance is byte for byte what it was
-    before failures existed.
+    A recording without failures names no failure rate, and one with language names no `language`: its
+    provenance is byte for byte what it was before either existed.
     """
     out = vars(cfg) | {"tasks_resolved": [t.value for t in cfg.task_list()]}
     if not out.get("failure_rate"):
         out.pop("failure_rate", None)
+    if out.get("language", True):
+        out.pop("language", None)
     return out
 
 

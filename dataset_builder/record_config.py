@@ -70,6 +70,9 @@ class RecordConfig:
     # Share of episode slots that record a failure (0..1): an injected fault per try, the failure read
     # from the simulator, a try whose fault did not matter retried. 0 (default): every episode a success
     failure_rate: float = 0.0
+    # Write the episodes' language (tags, captions, language rows). false: a policy rollout's dataset,
+    # unlabeled: each task is the intended instruction, the simulator's success check only in meta/
+    language: bool = True
     # First episode slot (shards of a larger recording start later)
     first_slot: int = 0
     # Parallel recording processes; > 1 records seed-range shards with datatrove, then merges them

@@ -9,6 +9,9 @@
         --> add_frame x T (state, action, front image, tags, captions, seed) --> save_episode
     --> finalize --> language rows (paraphrases, steps, grounded VQA) --> meta/robodesc.json
 
+`--language false` (`dataset_builder.rollout`): no tags, captions or language rows; the task is the
+intended instruction and the simulator's success check goes to meta/ only.
+
 A rerun continues a partial dataset at the same root from its next slot; a kill leaves it resumable.
 """
 
@@ -24,7 +27,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from dataset_builder.dataset_io import open_dataset, quiet_ffmpeg, write_episode
-from dataset_builder.language import generate
+from dataset_builder.language import Captions, generate
 from dataset_builder.language.schema import Task
 from dataset_builder.provenance import write_provenance
 from dataset_builder.record_config import CONTROL_HZ, RecordConfig
@@ -144,6 +147,21 @@ def _record_slot(cfg: RecordConfig, slot: int, worlds, choices, summary: RecordS
     return None
 
 
+def _write(cfg: RecordConfig, ds, ep, worlds, root: Path) -> None:
+    """Writes one episode: its language (or, without language, its outcome line) on record first."""
+    from dataset_builder.language_rows import append_language, episode_language
+    from dataset_builder.rollout import OUTCOME_LINES, instruction, intended_tags, outcome_line
+
+    if not cfg.language:  # a policy rollout: the task is the instruction, the outcome kept in meta/
+        append_language(root, outcome_line(ep), name=OUTCOME_LINES)
+        write_episode(ds, ep, Captions(instruction(intended_tags(ep)), []))
+        return
+    # the episode's language is on record before the episode itself (dataset_builder.language_rows)
+    world = worlds.for_episode(ep.task, ep.seed, cfg.condition)  # the world it ran in (pooled)
+    append_language(root, episode_language(world, ep, cfg.fps))
+    write_episode(ds, ep, generate(ep.tags, seed=ep.seed))
+
+
 def _record(
     cfg: RecordConfig, prov: dict | None, progress: bool, worlds, stop: Callable[[], bool] | None
 ) -> RecordSummary:
@@ -151,7 +169,7 @@ def _record(
 
     from cards.dataset_card import write_dataset_card
     from dataset_builder.episode import WorldPool
-    from dataset_builder.language_rows import append_language, episode_language, write_language_rows
+    from dataset_builder.language_rows import write_language_rows
     from dataset_builder.outcomes import write_outcomes
 
     datasets.disable_progress_bars()  # lerobot's per-episode `Map` bars would bury ours
@@ -181,10 +199,7 @@ def _record(
             if ep is None:
                 continue
             t_write = time.perf_counter()
-            # the episode's language is on record before the episode itself (dataset_builder.language_rows)
-            world = worlds.for_episode(ep.task, ep.seed, cfg.condition)  # the world it ran in (pooled)
-            append_language(summary.root, episode_language(world, ep, cfg.fps))
-            write_episode(ds, ep, generate(ep.tags, seed=ep.seed))
+            _write(cfg, ds, ep, worlds, summary.root)
             summary.timings["write_s"] += time.perf_counter() - t_write
             summary.timings["sim_s"] += ep.timings["sim_s"]
             summary.timings["render_s"] += ep.timings["render_s"]
@@ -200,7 +215,8 @@ def _record(
         ds.finalize()
         if own_worlds:
             worlds.close()
-    write_language_rows(summary.root)
+    if cfg.language:
+        write_language_rows(summary.root)
     write_outcomes(summary.root)
     write_dataset_card(summary.root)
     summary.wall_s = time.perf_counter() - t0

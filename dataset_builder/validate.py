@@ -7,7 +7,10 @@ episode's first and last timestamp, that tags are valid and agree with what the 
 reads from the canonical sentence and from every paraphrase, that seeds are unique, and the language
 columns (`dataset_builder.language_check`: lerobot's own validator, subtask timing, the subtasks read
 back to the tags, every bounding box inside the frame and on its object), and that the failure
-episodes (`--failure_rate`) are the ones `meta/robodesc_outcomes.json` lists. Prints one line per
+episodes (`--failure_rate`) are the ones `meta/robodesc_outcomes.json` lists. A dataset recorded
+without language (`--language false`, `dataset_builder.rollout`) has no tags, captions or language
+rows to check: its tasks must read as whole success tag sets (intended instructions), and its outcome
+lines and `meta/robodesc_outcomes.json` must be there and agree. Prints one line per
 problem (with the episode index), then the failure episodes per task and phase, and exits 0 only if
 everything passes; a folder that is not a
 LeRobotDataset (or a corrupt one) gets a clear error, not a traceback.
@@ -29,6 +32,7 @@ from dataset_builder.language import parse
 from dataset_builder.language.schema import validate_tags
 from dataset_builder.language_check import check_language
 from dataset_builder.outcomes import OUTCOMES_FILE, failure_counts, outcomes
+from dataset_builder.rollout import is_rollout, read_instruction, rollout_outcomes
 from dataset_builder.world.sim import STATE_NAMES
 
 logger = logging.getLogger(__name__)
@@ -46,6 +50,7 @@ class Report:
     episodes: int = 0
     problems: list[tuple[int, str]] = field(default_factory=list)
     failures: dict[str, dict[str, int]] = field(default_factory=dict)  # task -> {"phase/result": n}
+    unlabeled: bool = False  # recorded with --language false (a policy rollout's dataset)
 
     @property
     def ok(self) -> bool:
@@ -62,7 +67,8 @@ class Report:
         for task, modes in self.failures.items():
             lines.append(f"failure episodes of {task}: " + ", ".join(f"{m} {n}" for m, n in modes.items()))
         verdict = "OK" if self.ok else f"{len(self.problems)} problem(s)"
-        return "\n".join([*lines, f"{self.root}: {self.episodes} episodes checked, {verdict}"])
+        kind = " (unlabeled: recorded with --language false)" if self.unlabeled else ""
+        return "\n".join([*lines, f"{self.root}: {self.episodes} episodes checked{kind}, {verdict}"])
 
 
 def _open(root: Path, repo_id: str | None):
@@ -92,22 +98,13 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
     """Validates a dataset; see the module docstring for what is checked."""
     root = Path(root)
     ds = _open(root, repo_id)
-    rep = Report(root=root, episodes=ds.meta.total_episodes)
+    rollout = is_rollout(root)
+    rep = Report(root=root, episodes=ds.meta.total_episodes, unlabeled=rollout)
     feats = ds.meta.features
-    missing = [k for k in F.REQUIRED_KEYS if k not in feats]
-    if missing:
-        rep.add(-1, f"missing features {missing}; this is not a robodesc dataset (has {sorted(feats)})")
+    if not _check_schema(root, feats, rollout, rep):
         return rep
-    for key in (F.OBS_STATE, F.ACTION):
-        if list(feats[key]["names"]) != list(STATE_NAMES) or tuple(feats[key]["shape"]) != (14,):
-            rep.add(
-                -1, f"{key}: names/shape {feats[key]['names']} {feats[key]['shape']} differ from the schema"
-            )
-    if feats[F.OBS_IMAGE]["dtype"] != "video":
-        rep.add(-1, f"{F.OBS_IMAGE} is stored as {feats[F.OBS_IMAGE]['dtype']!r}, expected video")
-    if not (root / "meta" / F.PROVENANCE_FILE).is_file():
-        rep.add(-1, f"meta/{F.PROVENANCE_FILE} (provenance) is missing")
-    table = ds.hf_dataset.select_columns(["episode_index", F.TAGS, F.CAPTIONS, F.SEED, "task_index"]).data
+    labels = [] if rollout else [F.TAGS, F.CAPTIONS]
+    table = ds.hf_dataset.select_columns(["episode_index", *labels, F.SEED, "task_index"]).data
     ep_col = table.column("episode_index").to_pylist()
     counts = Counter(ep_col)
     firsts: dict[int, int] = {}
@@ -115,7 +112,7 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
         firsts.setdefault(e, i)
     seeds: dict[int, int] = {}
     seed_of: dict[int, int] = {}  # episode -> its seed, where no other episode has it
-    tags_of: dict[int, dict] = {}
+    tags_of: dict[int, dict] = {}  # episode -> its tags (without language: its intended tags)
     task_of = {int(i): str(t) for t, i in zip(ds.meta.tasks.index, ds.meta.tasks["task_index"], strict=True)}
     for e in range(ds.meta.total_episodes):
         ep = ds.meta.episodes[e]
@@ -125,25 +122,12 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
         if e not in firsts:
             continue
         row = firsts[e]
-        try:
-            tags = validate_tags(json.loads(table.column(F.TAGS)[row].as_py()))
-            captions = json.loads(table.column(F.CAPTIONS)[row].as_py())
-        except (ValueError, TypeError) as err:
-            rep.add(e, f"bad tags or captions: {err}")
-            continue
         canonical = task_of.get(int(table.column("task_index")[row].as_py()))
-        for name, sentence in [
-            ("canonical task", canonical),
-            *[(f"caption {k}", c) for k, c in enumerate(captions)],
-        ]:
-            if sentence is None:
-                rep.add(e, f"{name} missing")
-            elif parse(sentence, task=tags["task"]) != tags:
-                rep.add(
-                    e, f"{name} {sentence!r} reads as {parse(sentence, task=tags['task'])}, tags say {tags}"
-                )
-        if len(captions) != 4:
-            rep.add(e, f"{len(captions)} paraphrases, expected 4")
+        tags = (
+            _check_instruction(e, canonical, rep) if rollout else _check_labels(e, table, row, canonical, rep)
+        )
+        if tags is None:
+            continue
         seed = int(table.column(F.SEED)[row].as_py())
         if seed in seeds:
             rep.add(e, f"seed {seed} already used by episode {seeds[seed]}")
@@ -153,25 +137,88 @@ def validate(root: str | Path, repo_id: str | None = None, decode_video: bool = 
         seeds[seed] = e
         tags_of[e] = tags
         if decode_video:
-            for idx in (int(ep["dataset_from_index"]), int(ep["dataset_to_index"]) - 1):
-                try:
-                    img = ds[idx][F.OBS_IMAGE]
-                    if tuple(img.shape[-2:]) != tuple(feats[F.OBS_IMAGE]["shape"][:2]):
-                        rep.add(e, f"frame {idx} decodes to shape {tuple(img.shape)}")
-                except Exception as err:  # noqa: BLE001 - any decoder failure is a problem to report
-                    rep.add(e, f"video frame {idx} does not decode: {type(err).__name__}: {err}")
-    check_language(root, tags_of, seed_of, int(feats[F.OBS_IMAGE]["shape"][0]), rep.add)
-    _check_outcomes(root, tags_of, rep)
+            _check_frames(ds, e, feats, rep)
+    if rollout:
+        _check_rollout_outcomes(root, tags_of, rep)
+    else:
+        check_language(root, tags_of, seed_of, int(feats[F.OBS_IMAGE]["shape"][0]), rep.add)
+        _check_outcomes(root, tags_of, rep)
     return rep
 
 
-def _check_outcomes(root: Path, tags_of: dict[int, dict], rep: Report) -> None:
-    """The failures per task and phase; `meta/OUTCOMES_FILE` lists exactly the failure episodes."""
+def _check_schema(root: Path, feats: dict, rollout: bool, rep: Report) -> bool:
+    """The features and the provenance file; False where the dataset is not a robodesc one at all."""
+    missing = [k for k in (F.ROLLOUT_KEYS if rollout else F.REQUIRED_KEYS) if k not in feats]
+    if missing:
+        rep.add(-1, f"missing features {missing}; this is not a robodesc dataset (has {sorted(feats)})")
+        return False
+    if rollout and any(k in feats for k in (*F.LABELS, F.LANGUAGE_PERSISTENT, F.LANGUAGE_EVENTS)):
+        rep.add(-1, "recorded with --language false, yet it holds tags, captions or language rows")
+    for key in (F.OBS_STATE, F.ACTION):
+        if list(feats[key]["names"]) != list(STATE_NAMES) or tuple(feats[key]["shape"]) != (14,):
+            rep.add(
+                -1, f"{key}: names/shape {feats[key]['names']} {feats[key]['shape']} differ from the schema"
+            )
+    if feats[F.OBS_IMAGE]["dtype"] != "video":
+        rep.add(-1, f"{F.OBS_IMAGE} is stored as {feats[F.OBS_IMAGE]['dtype']!r}, expected video")
+    if not (root / "meta" / F.PROVENANCE_FILE).is_file():
+        rep.add(-1, f"meta/{F.PROVENANCE_FILE} (provenance) is missing")
+    return True
+
+
+def _check_labels(e: int, table, row: int, canonical: str | None, rep: Report) -> dict | None:
+    """An episode's tags, read back from its canonical sentence and every paraphrase; None if unreadable."""
+    try:
+        tags = validate_tags(json.loads(table.column(F.TAGS)[row].as_py()))
+        captions = json.loads(table.column(F.CAPTIONS)[row].as_py())
+    except (ValueError, TypeError) as err:
+        rep.add(e, f"bad tags or captions: {err}")
+        return None
+    for name, sentence in [
+        ("canonical task", canonical),
+        *[(f"caption {k}", c) for k, c in enumerate(captions)],
+    ]:
+        if sentence is None:
+            rep.add(e, f"{name} missing")
+        elif parse(sentence, task=tags["task"]) != tags:
+            rep.add(e, f"{name} {sentence!r} reads as {parse(sentence, task=tags['task'])}, tags say {tags}")
+    if len(captions) != 4:
+        rep.add(e, f"{len(captions)} paraphrases, expected 4")
+    return tags
+
+
+def _check_instruction(e: int, sentence: str | None, rep: Report) -> dict | None:
+    """Without language: the episode's task is an instruction, a whole success tag set; its tags."""
+    try:
+        return read_instruction(sentence)
+    except ValueError as err:
+        rep.add(e, f"task {sentence!r} is not an intended instruction: {err}")
+        return None
+
+
+def _check_frames(ds, e: int, feats: dict, rep: Report) -> None:
+    """The episode's first and last video frames decode, at the camera's size."""
+    ep = ds.meta.episodes[e]
+    for idx in (int(ep["dataset_from_index"]), int(ep["dataset_to_index"]) - 1):
+        try:
+            img = ds[idx][F.OBS_IMAGE]
+            if tuple(img.shape[-2:]) != tuple(feats[F.OBS_IMAGE]["shape"][:2]):
+                rep.add(e, f"frame {idx} decodes to shape {tuple(img.shape)}")
+        except Exception as err:  # noqa: BLE001 - any decoder failure is a problem to report
+            rep.add(e, f"video frame {idx} does not decode: {type(err).__name__}: {err}")
+
+
+def _check_outcomes(root: Path, tags_of: dict[int, dict], rep: Report, required: bool = False) -> None:
+    """The failures per task and phase; `meta/OUTCOMES_FILE` lists exactly the failure episodes.
+
+    `required`: the file must be there even without failures (a dataset without language).
+    """
     rep.failures = failure_counts(tags_of)
     path = root / "meta" / OUTCOMES_FILE
     if not path.is_file():
-        if rep.failures:
-            rep.add(-1, f"meta/{OUTCOMES_FILE} is missing; the data holds failure episodes")
+        if rep.failures or required:
+            why = "the data holds failure episodes" if rep.failures else "recorded with --language false"
+            rep.add(-1, f"meta/{OUTCOMES_FILE} is missing; {why}")
         return
     try:
         listed = json.loads(path.read_text())
@@ -180,6 +227,21 @@ def _check_outcomes(root: Path, tags_of: dict[int, dict], rep: Report) -> None:
         return
     if listed != outcomes(tags_of):
         rep.add(-1, f"meta/{OUTCOMES_FILE} does not list the episodes whose tags say they failed")
+
+
+def _check_rollout_outcomes(root: Path, intended_of: dict[int, dict], rep: Report) -> None:
+    """Without language: every episode has its outcome line, of its task; `OUTCOMES_FILE` lists them."""
+    try:
+        lines = rollout_outcomes(root)
+    except ValueError as e:
+        rep.add(-1, str(e))
+        return
+    for e, tags in sorted(intended_of.items()):
+        if lines[e]["task"] != tags["task"]:
+            rep.add(
+                e, f"the instruction is of task {tags['task']!r}, its outcome line of {lines[e]['task']!r}"
+            )
+    _check_outcomes(root, lines, rep, required=True)
 
 
 @cli_main(DatasetError)

@@ -73,7 +73,7 @@ def _record(what: str, *args: str, **kw) -> Probe:
 def _probes() -> list[Probe]:
     validate, push, train = "dataset_builder.validate", "dataset_builder.push", "robodesc.train"
     ev, desc, hub, study = "robodesc.evaluate", "robodesc.describe", "robodesc.hub", "robodesc.study"
-    sharded = ("--workers", "2")
+    sharded, success = ("--workers", "2"), "robodesc.success"
     return [
         _record("--episodes 0", "--episodes", "0", "--root", "{t}/new", quick=True),
         _record("an unknown task", "--tasks", "pick,fly", "--root", "{t}/new"),
@@ -91,6 +91,7 @@ def _probes() -> list[Probe]:
         ),
         _record("--root another recorder is writing, sharded", *sharded, "--root", "{t}/held", lock="held"),
         _record("--push_to_hub a local repo id", "--root", "{t}/new", "--push_to_hub", "local/x"),
+        _record("--language false onto a recording with it", "--language", "false", "--root", "{t}/fake_ds"),
         Probe(validate, "a folder that does not exist", ("{t}/nowhere",), quick=True),
         Probe(validate, "a folder that is not a dataset", ("{t}/junk",)),
         Probe(
@@ -152,6 +153,8 @@ def _probes() -> list[Probe]:
             ("--checkpoint={t}/ckpt", "--dataset.root={t}/ds", "--output_root={t}/junk"),
             needs_recording=True,
         ),
+        Probe(success, "--annotated that does not exist", ("--annotated={t}/nowhere",)),
+        Probe(success, "--annotated a dataset that is not annotated", ("--annotated={t}/fake_ds",)),
         Probe(
             hub, "a malformed repo id", ("push", "--checkpoint={t}/ckpt", "--repo-id", "bad//id"), quick=True
         ),

@@ -196,6 +196,13 @@ class TaskBase:
         """Table 4.1's tags of the episode but task and action, as measured (not checked)."""
         raise NotImplementedError
 
+    def aimed_tags(self, spec: EpisodeSpec) -> dict:
+        """The tags only a success measures (not in `FAILURE_TAGS`), as the expert aimed them.
+
+        What a failed episode's intended instruction names beside its other tags (`dataset_builder.rollout`).
+        """
+        return {}
+
     def tags(self, world, spec: EpisodeSpec) -> dict[str, str]:
         """Table 4.1's tags of the (successful) episode, as measured."""
         return self._validated(self.raw_tags(world, spec))

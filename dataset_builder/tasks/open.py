@@ -125,6 +125,9 @@ class OpenTask(TaskBase):
             )
         return True, f"lid put down at the {side.value} of the saucepan, {dist:.3f} m from its axis"
 
+    def aimed_tags(self, spec: OpenSpec) -> dict:
+        return {"direction": spec.side}
+
     def raw_tags(self, world, spec: OpenSpec) -> dict[str, str]:
         side, _, _ = measured_side(world)
         return {"agent": spec.agent, "object": Lid.SAUCEPAN_LID, "direction": side}

@@ -257,6 +257,9 @@ class PourTask(TaskBase):
             return False, f"{n['bowl']}/{N_PARTICLES} particles in the bowl: neither partial nor full ({n})"
         return True, f"{n['bowl']}/{N_PARTICLES} particles in the bowl ({q.value}; {n})"
 
+    def aimed_tags(self, spec: PourSpec) -> dict:
+        return {"quantity": Quantity.FULLY if spec.plan == "full" else Quantity.PARTIALLY}
+
     def raw_tags(self, world, spec: PourSpec) -> dict[str, str]:
         q = quantity(particle_counts(world, spec))
         return {

@@ -6,6 +6,7 @@ import hashlib
 import json
 
 import pytest
+from recording_seeds import mixed_failure_seed
 
 from dataset_builder import faults
 from dataset_builder.language import parse
@@ -17,19 +18,9 @@ from dataset_builder.validate import validate
 pytestmark = pytest.mark.sim
 
 
-def _mixed_seed(rate: float, episodes: int) -> int:
-    """A base seed whose slots hold both failure and success slots (drawn, not simulated)."""
-    for seed in range(100):
-        slots = [RecordConfig(tasks="pick", episodes=episodes, seed=seed, failure_rate=rate).failure_slot(k)
-                 for k in range(episodes)]  # fmt: skip
-        if any(slots) and not all(slots):
-            return seed
-    raise AssertionError("no mixed seed in 0..99")
-
-
 @pytest.fixture(scope="module")
 def mixed(tmp_path_factory):
-    seed = _mixed_seed(0.5, 3)
+    seed = mixed_failure_seed(0.5, 3)
     cfg = RecordConfig(tasks="pick", episodes=3, seed=seed, fps=10, camera_size=64, failure_rate=0.5,
                        root=str(tmp_path_factory.mktemp("fail") / "ds"))  # fmt: skip
     return cfg, record(cfg, progress=False)
