@@ -70,10 +70,9 @@ def _record(what: str, *args: str, **kw) -> Probe:
     return Probe("dataset_builder.record", what, (*RECORD, *args), **kw)
 
 
-def _probes() -> list[Probe]:
-    validate, push, train = "dataset_builder.validate", "dataset_builder.push", "robodesc.train"
-    ev, desc, hub, study = "robodesc.evaluate", "robodesc.describe", "robodesc.hub", "robodesc.study"
-    sharded = ("--workers", "2")
+def _dataset_probes() -> list[Probe]:
+    """Probes of the recorder, the validator and the dataset push."""
+    validate, push, sharded = "dataset_builder.validate", "dataset_builder.push", ("--workers", "2")
     return [
         _record("--episodes 0", "--episodes", "0", "--root", "{t}/new", quick=True),
         _record("an unknown task", "--tasks", "pick,fly", "--root", "{t}/new"),
@@ -98,6 +97,7 @@ def _probes() -> list[Probe]:
             *("--failure_rate", "0.5", "--root", "{t}/ds"),
             needs_recording=True,
         ),
+        _record("--language false onto a recording with it", "--language", "false", "--root", "{t}/fake_ds"),
         Probe(validate, "a folder that does not exist", ("{t}/nowhere",), quick=True),
         Probe(validate, "a folder that is not a dataset", ("{t}/junk",)),
         Probe(
@@ -105,6 +105,14 @@ def _probes() -> list[Probe]:
         ),
         Probe(push, "a malformed repo id", ("{t}/junk", "--repo-id", "bad//id"), quick=True),
         Probe(push, "offline (HF_HUB_OFFLINE=1)", ("{t}/junk", "--repo-id", "me/x")),
+    ]
+
+
+def _model_probes() -> list[Probe]:
+    """Probes of the commands that train, score, describe, annotate and publish a model."""
+    train, ev, desc, hub = "robodesc.train", "robodesc.evaluate", "robodesc.describe", "robodesc.hub"
+    study, success = "robodesc.study", "robodesc.success"
+    return [
         Probe(train, "a step count that is not a number", ("--steps=abc",), quick=True),
         Probe(
             train,
@@ -159,13 +167,24 @@ def _probes() -> list[Probe]:
             ("--checkpoint={t}/ckpt", "--dataset.root={t}/ds", "--output_root={t}/junk"),
             needs_recording=True,
         ),
+        Probe(success, "--annotated that does not exist", ("--annotated={t}/nowhere",)),
+        Probe(success, "--annotated a dataset that is not annotated", ("--annotated={t}/fake_ds",)),
         Probe(
             hub, "a malformed repo id", ("push", "--checkpoint={t}/ckpt", "--repo-id", "bad//id"), quick=True
         ),
         Probe(hub, "no --repo-id", ("push", "--checkpoint={t}/ckpt")),
         Probe(study, "an unknown flag", ("comparison", "--bogus=1"), quick=True),
         Probe(study, "an unknown subcommand", ("tables",)),
+        Probe(
+            study,
+            "failures on a set that does not exist",
+            ("failures", "--checkpoint={t}/ckpt", "--set.root={t}/nowhere", "--output_dir={t}/out"),
+        ),
     ]
+
+
+def _probes() -> list[Probe]:
+    return _dataset_probes() + _model_probes()
 
 
 def make_inputs(tmp: Path, recording: bool) -> None:

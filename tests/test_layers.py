@@ -75,9 +75,7 @@ MAX_FUNCTION_LINES = 80
 # Known violations in files that another change is editing, each with its fix. Every other violation
 # fails, and so does an entry here that is gone (remove it then).
 PENDING_EDGES: dict[tuple[str, str], str] = {}
-PENDING_OVERSIZED = {
-    ("scripts/bad_inputs.py", "_probes"): "96 lines: split the probe table from the probes",
-}
+PENDING_OVERSIZED: dict[tuple[str, str], str] = {}
 
 
 # ------------------------------------------------------------------------------------------------ checker
