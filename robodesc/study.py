@@ -13,7 +13,8 @@ r"""The thesis' result tables, re-run: Table 4.2 (comparison) and Table 4.3 (gen
 
     # failures named: models trained with failures (and, beside them, success-only ones) on a failure set
     python -m robodesc.study failures --checkpoint=outputs/study_failures/comparison.json \
-        --baseline=outputs/study/comparison.json --set.root=data/robodesc_test_failures --output_dir=outputs/study
+        --baseline=outputs/study/comparison.json --set.root=data/robodesc_test_failures \
+        --output_dir=outputs/study
 
     # the README's results section, from the outputs above
     python -m robodesc.study readme --output_dir=outputs/study
@@ -56,7 +57,6 @@ from robodesc.metrics import METRIC_KEYS, TAG_METRIC_KEYS
 from robodesc.models import ModelConfig
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.m2t import M2TConfig
-from robodesc.study_failures import FailureStudyConfig, run_failures
 from robodesc.study_config import (
     SIZES,
     ComparisonConfig,
@@ -65,14 +65,15 @@ from robodesc.study_config import (
     StudyScale,
     command_line,
 )
+from robodesc.study_failures import FailureStudyConfig, run_failures
 from robodesc.study_report import (
     GENERALIZATION_NAMES,
     ROWS,
     THESIS_TABLE_4_2,
     THESIS_TABLE_4_3,
     ReadmeConfig,
-    best_checkpoints,
     Row,
+    best_checkpoints,
     comparison_markdown,
     error_figure,
     failures_markdown,

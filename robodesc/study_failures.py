@@ -84,7 +84,9 @@ def _row(label: str, path: str, runs: list[dict]) -> dict:
         "failed": over("failed"),
         "success": over("success"),
         "overall": {k: mean_sd([r.get(k) for r in runs]) for k in keys},
-        "per_phase": {p: mean_sd([r["per_outcome"]["failed"]["per_phase"].get(p) for r in runs]) for p in phases},
+        "per_phase": {
+            p: mean_sd([r["per_outcome"]["failed"]["per_phase"].get(p) for r in runs]) for p in phases
+        },
     }
 
 

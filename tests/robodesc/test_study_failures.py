@@ -15,7 +15,7 @@ from robodesc.study import main
 from robodesc.study_report import results_section
 
 DROPPED = {**PICK, "outcome": "failed", "failure": "carry", "result": "dropped"}
-MISSED = {k: v for k, v in PICK.items()} | {"outcome": "failed", "failure": "grasp", "result": "in place"}
+MISSED = dict(PICK) | {"outcome": "failed", "failure": "grasp", "result": "in place"}
 LOOSE = {**EXCHANGE, "outcome": "failed", "failure": "handover", "result": "loose in the gripper"}
 
 
@@ -42,7 +42,12 @@ def test_failed_and_successful_episodes_are_scored_apart():
 
 def _comparison(path: Path, checkpoints: list[str], train: str) -> str:
     seeds = {str(k): {"checkpoint": c} for k, c in enumerate(checkpoints)}
-    table = {"best": "ours_both", "train": train, "n_train_episodes": 7, "rows": {"ours_both": {"seeds": seeds}}}
+    table = {
+        "best": "ours_both",
+        "train": train,
+        "n_train_episodes": 7,
+        "rows": {"ours_both": {"seeds": seeds}},
+    }
     path.write_text(json.dumps(table))
     return str(path)
 
@@ -58,7 +63,10 @@ def test_the_failure_table_has_each_model_on_failed_and_successful_episodes(monk
     def fake_evaluate(cfg):
         said = answers[cfg.checkpoint]
         overall = per_outcome_metrics(said, truth)
-        return {"all": 100.0 * sum(s == _say(t) for s, t in zip(said, truth)) / 4, "per_outcome": overall}
+        return {
+            "all": 100.0 * sum(s == _say(t) for s, t in zip(said, truth, strict=True)) / 4,
+            "per_outcome": overall,
+        }
 
     monkeypatch.setattr("robodesc.evaluate.evaluate", fake_evaluate)
     with_failures = _comparison(tmp_path / "f.json", ["fail0", "fail1"], "train_failures")
@@ -74,7 +82,9 @@ def test_the_failure_table_has_each_model_on_failed_and_successful_episodes(monk
     assert ours["success"]["all"] == [100.0, 0.0] and ours["train"] == "train_failures (7)"
     assert base["failed"]["outcome"] == [0.0, 0.0] and base["success"]["all"] == [100.0, 0.0]
     md = (out / "failures.md").read_text()
-    assert "2 failed and 2 successful episodes" in md and "| Ours, trained on successes | train (7) | 1 |" in md
+    assert (
+        "2 failed and 2 successful episodes" in md and "| Ours, trained on successes | train (7) | 1 |" in md
+    )
     assert "carry (1)" in md and "--baseline=" in md
     assert "Failures named" in results_section(out)
 

@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 from dataset_builder.world.camera import STATE_ARMS
-from dataset_builder.world.sim import scene_geometry
-from dataset_builder.world.sim import World
+from dataset_builder.world.sim import World, scene_geometry
 
 pytestmark = pytest.mark.sim
 
