@@ -121,9 +121,8 @@ def read_annotated(root: Path) -> dict[int, dict]:
         raise SuccessError(
             f"--annotated {root} is not annotated (no {W.PREDICTED_TAGS}); run python -m robodesc.annotate"
         )
-    names = {
-        int(i): str(t) for t, i in zip(load_tasks(root).index, load_tasks(root)["task_index"], strict=True)
-    }
+    tasks = load_tasks(root)
+    names = {int(i): str(t) for t, i in zip(tasks.index, tasks["task_index"], strict=True)}
     out: dict[int, dict] = {}
     for path in sorted((root / "data").rglob("*.parquet")):
         t = pq.read_table(path, columns=["episode_index", "task_index", W.PREDICTED_TAGS])

@@ -14,7 +14,6 @@ from robodesc.metrics.caption import (
 )
 from robodesc.metrics.tags import (
     FAILURE_METRIC_KEYS,
-    FAILURE_METRIC_NAMES,
     TAG_METRIC_KEYS,
     TAG_METRIC_NAMES,
     compute_tag_metrics,
@@ -29,7 +28,6 @@ __all__ = [
     "METRIC_KEYS",
     "METRIC_NAMES",
     "FAILURE_METRIC_KEYS",
-    "FAILURE_METRIC_NAMES",
     "TAG_METRIC_KEYS",
     "TAG_METRIC_NAMES",
     "Bleu",

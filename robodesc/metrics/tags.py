@@ -32,8 +32,6 @@ TAG_METRIC_NAMES: dict[str, str] = {
 }
 """Column headers of Table 4.2."""
 
-FAILURE_METRIC_NAMES: dict[str, str] = {"outcome": "Outcome", "failure": "Failure phase"}
-
 
 def parse_tags(tags: str | dict) -> dict[str, str]:
     """Tags of one episode from the dataset's JSON string (a dict passes through)."""
@@ -99,9 +97,8 @@ def per_outcome_metrics(predictions: Sequence[str], tags: Sequence[str | dict]) 
     if "success" in result and result["success"]["outcome"] is None:  # no sentence of them said "failed"
         result["success"]["outcome"] = 100.0
     phases: dict[str, list[bool]] = {}
-    failed_preds, failed_tags = groups["failed"]
-    for p, t in zip(failed_preds, failed_tags, strict=True):
-        phases.setdefault(str(t["failure"]), []).append(bool(tag_metrics([p], [t])["all"]))
+    for p, t in zip(*groups["failed"], strict=True):  # a failure's tags include outcome, phase and result
+        phases.setdefault(str(t["failure"]), []).append(all(tag_correctness(p, t).values()))
     result["failed"]["per_phase"] = {f: 100.0 * sum(v) / len(v) for f, v in sorted(phases.items())}
     result["failed"]["phase_counts"] = {f: len(v) for f, v in sorted(phases.items())}
     return result
