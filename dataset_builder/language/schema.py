@@ -169,29 +169,24 @@ TASK_TAGS: dict[Task, tuple[Tag, ...]] = {
     ),
 }
 
+
+def _modes(phase: FailurePhase, *results: Result) -> tuple[tuple[FailurePhase, Result], ...]:
+    """The failure modes `(phase, result)` of one phase, one per result: a run of `FAILURE_MODES`."""
+    return tuple((phase, result) for result in results)
+
+
 P, X = FailurePhase, Result
+# A grasp that never lifts the object (left in place, pushed aside, knocked over) or a carry that drops it.
+_GRASP_OR_CARRY = _modes(P.GRASP, X.IN_PLACE, X.PUSHED, X.KNOCKED_OVER) + _modes(P.CARRY, X.DROPPED)
 # The (phase, result) pairs a failure of each task can have: what the simulator can show of it.
 FAILURE_MODES: dict[Task, tuple[tuple[FailurePhase, Result], ...]] = {
-    Task.PICK: ((P.GRASP, X.IN_PLACE), (P.GRASP, X.PUSHED), (P.GRASP, X.KNOCKED_OVER), (P.CARRY, X.DROPPED)),
-    Task.EXCHANGE: (
-        (P.GRASP, X.IN_PLACE),
-        (P.GRASP, X.PUSHED),
-        (P.GRASP, X.KNOCKED_OVER),
-        (P.CARRY, X.DROPPED),
-        (P.HANDOVER, X.DROPPED),
-        (P.HANDOVER, X.LOOSE),
-    ),
-    Task.TWIST: ((P.GRASP, X.IN_PLACE), (P.TWIST, X.IN_PLACE)),
-    Task.OPEN: ((P.GRASP, X.IN_PLACE), (P.CARRY, X.DROPPED), (P.CARRY, X.ON_PAN), (P.RELEASE, X.ON_PAN)),
-    Task.POUR: (
-        (P.GRASP, X.IN_PLACE),
-        (P.GRASP, X.PUSHED),
-        (P.GRASP, X.KNOCKED_OVER),
-        (P.CARRY, X.DROPPED),
-        (P.POUR, X.DROPPED),
-        (P.POUR, X.SPILLED),
-        (P.POUR, X.NOT_POURED),
-    ),
+    Task.PICK: _GRASP_OR_CARRY,
+    Task.EXCHANGE: _GRASP_OR_CARRY + _modes(P.HANDOVER, X.DROPPED, X.LOOSE),
+    Task.TWIST: _modes(P.GRASP, X.IN_PLACE) + _modes(P.TWIST, X.IN_PLACE),
+    Task.OPEN: _modes(P.GRASP, X.IN_PLACE)
+    + _modes(P.CARRY, X.DROPPED, X.ON_PAN)
+    + _modes(P.RELEASE, X.ON_PAN),
+    Task.POUR: _GRASP_OR_CARRY + _modes(P.POUR, X.DROPPED, X.SPILLED, X.NOT_POURED),
 }
 _OUTCOME_TAGS = (Tag.OUTCOME, Tag.FAILURE, Tag.RESULT)
 # Tags of a failed episode: Table 4.1's without what only a success measures (Open's direction is where

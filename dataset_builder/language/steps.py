@@ -57,56 +57,28 @@ class Step:
     agent: str
 
 
+def _by(role: Role, *kinds: StepKind) -> tuple[tuple[StepKind, Role], ...]:
+    """Steps `kinds`, in order, all taken by `role`: a run of `TASK_STEPS` by one robot."""
+    return tuple((kind, role) for kind in kinds)
+
+
 K, R = StepKind, Role
 TASK_STEPS: dict[Task, tuple[tuple[StepKind, Role], ...]] = {
-    Task.PICK: (
-        (K.REACH, R.AGENT),
-        (K.LOWER, R.AGENT),
-        (K.GRASP, R.AGENT),
-        (K.LIFT, R.AGENT),
-        (K.HOLD, R.AGENT),
-    ),
+    Task.PICK: _by(R.AGENT, K.REACH, K.LOWER, K.GRASP, K.LIFT, K.HOLD),
     Task.EXCHANGE: (
-        (K.WAIT_BELOW, R.RECEIVER),
-        (K.REACH, R.GIVER),
-        (K.LOWER, R.GIVER),
-        (K.GRASP, R.GIVER),
-        (K.LIFT, R.GIVER),
-        (K.CARRY, R.GIVER),
-        (K.TAKE, R.RECEIVER),
-        (K.HAND_OVER, R.GIVER),
-        (K.BRING, R.RECEIVER),
-        (K.RETURN, R.GIVER),
+        *_by(R.RECEIVER, K.WAIT_BELOW),
+        *_by(R.GIVER, K.REACH, K.LOWER, K.GRASP, K.LIFT, K.CARRY),
+        *_by(R.RECEIVER, K.TAKE),
+        *_by(R.GIVER, K.HAND_OVER),
+        *_by(R.RECEIVER, K.BRING),
+        *_by(R.GIVER, K.RETURN),
     ),
     Task.TWIST: (
-        (K.APPROACH_SIDE, R.HOLDER),
-        (K.GRASP_SIDE, R.HOLDER),
-        (K.REACH, R.AGENT),
-        (K.LOWER, R.AGENT),
-        (K.GRASP, R.AGENT),
-        (K.TWIST, R.AGENT),
-        (K.RELEASE, R.AGENT),
-        (K.RISE, R.AGENT),
+        *_by(R.HOLDER, K.APPROACH_SIDE, K.GRASP_SIDE),
+        *_by(R.AGENT, K.REACH, K.LOWER, K.GRASP, K.TWIST, K.RELEASE, K.RISE),
     ),
-    Task.OPEN: (
-        (K.REACH, R.AGENT),
-        (K.LOWER, R.AGENT),
-        (K.GRASP, R.AGENT),
-        (K.LIFT, R.AGENT),
-        (K.CARRY, R.AGENT),
-        (K.PUT_DOWN, R.AGENT),
-        (K.RELEASE, R.AGENT),
-        (K.RISE, R.AGENT),
-    ),
-    Task.POUR: (
-        (K.APPROACH_SIDE, R.AGENT),
-        (K.GRASP_SIDE, R.AGENT),
-        (K.LIFT, R.AGENT),
-        (K.CARRY, R.AGENT),
-        (K.POUR, R.AGENT),
-        (K.UPRIGHT, R.AGENT),
-        (K.WITHDRAW, R.AGENT),
-    ),
+    Task.OPEN: _by(R.AGENT, K.REACH, K.LOWER, K.GRASP, K.LIFT, K.CARRY, K.PUT_DOWN, K.RELEASE, K.RISE),
+    Task.POUR: _by(R.AGENT, K.APPROACH_SIDE, K.GRASP_SIDE, K.LIFT, K.CARRY, K.POUR, K.UPRIGHT, K.WITHDRAW),
 }
 """Each task's steps in the order its expert takes them, with the role of the robot taking each."""
 

@@ -16,7 +16,7 @@ import pytest
 
 from dataset_builder.language import Task, all_tag_sets, parse, vocabulary
 from dataset_builder.language.lexicon import FAILURE_TERMS
-from dataset_builder.language.schema import FAILURE_MODES, FAILURE_TAGS, validate_tags
+from dataset_builder.language.schema import FAILURE_MODES, FAILURE_TAGS, FailurePhase, Result, validate_tags
 from dataset_builder.language.tagsets import check_tags, failure_tag_sets
 from dataset_builder.language.templates import generate, render, slot_options, slots, structures, variants
 
@@ -73,6 +73,19 @@ def test_every_failure_mode_has_its_own_clause() -> None:
     assert modes == set(FAILURE_TERMS)
     phrases = [t for terms in FAILURE_TERMS.values() for t in terms]
     assert len(phrases) == len(set(phrases))
+
+
+def test_failure_modes_per_task() -> None:
+    P, X = FailurePhase, Result
+    fallen = ((P.GRASP, X.IN_PLACE), (P.GRASP, X.PUSHED), (P.GRASP, X.KNOCKED_OVER), (P.CARRY, X.DROPPED))
+    assert FAILURE_MODES[Task.PICK] == fallen
+    assert FAILURE_MODES[Task.EXCHANGE] == (*fallen, (P.HANDOVER, X.DROPPED), (P.HANDOVER, X.LOOSE))
+    assert FAILURE_MODES[Task.TWIST] == ((P.GRASP, X.IN_PLACE), (P.TWIST, X.IN_PLACE))
+    assert FAILURE_MODES[Task.OPEN] == (
+        (P.GRASP, X.IN_PLACE), (P.CARRY, X.DROPPED), (P.CARRY, X.ON_PAN), (P.RELEASE, X.ON_PAN)
+    )  # fmt: skip
+    assert FAILURE_MODES[Task.POUR][4:] == ((P.POUR, X.DROPPED), (P.POUR, X.SPILLED), (P.POUR, X.NOT_POURED))
+    assert list(FAILURE_MODES) == list(Task)
 
 
 def test_the_issue_example_and_its_tags() -> None:

@@ -40,6 +40,24 @@ def _tag_sets(task: Task, n: int = 60) -> list[dict]:
     return random.Random(0).sample(sets, min(n, len(sets)))
 
 
+def test_task_steps_are_the_experts_order_and_roles():
+    K, R = StepKind, Role
+    assert TASK_STEPS[Task.PICK] == ((K.REACH, R.AGENT), (K.LOWER, R.AGENT), (K.GRASP, R.AGENT),
+                                     (K.LIFT, R.AGENT), (K.HOLD, R.AGENT))  # fmt: skip
+    exchange = TASK_STEPS[Task.EXCHANGE]
+    assert len(exchange) == 10 and exchange[0] == (K.WAIT_BELOW, R.RECEIVER)
+    assert exchange[1:6] == tuple((k, R.GIVER) for k in (K.REACH, K.LOWER, K.GRASP, K.LIFT, K.CARRY))
+    assert exchange[6:] == ((K.TAKE, R.RECEIVER), (K.HAND_OVER, R.GIVER), (K.BRING, R.RECEIVER),
+                            (K.RETURN, R.GIVER))  # fmt: skip
+    twist = TASK_STEPS[Task.TWIST]
+    assert twist[:3] == ((K.APPROACH_SIDE, R.HOLDER), (K.GRASP_SIDE, R.HOLDER), (K.REACH, R.AGENT))
+    assert len(twist) == 8 and twist[-1] == (K.RISE, R.AGENT)
+    assert [k for k, _ in TASK_STEPS[Task.OPEN]][4:] == [K.CARRY, K.PUT_DOWN, K.RELEASE, K.RISE]
+    assert TASK_STEPS[Task.POUR][-3:] == ((K.POUR, R.AGENT), (K.UPRIGHT, R.AGENT), (K.WITHDRAW, R.AGENT))
+    assert list(TASK_STEPS) == TASKS and all(type(s) is tuple for s in TASK_STEPS.values())
+    assert {r for steps in TASK_STEPS.values() for _, r in steps} == set(Role)
+
+
 @pytest.mark.parametrize("task", TASKS, ids=lambda t: t.value)
 def test_rendered_steps_read_back_to_the_tags_and_the_steps(task):
     used: set[str] = set()
