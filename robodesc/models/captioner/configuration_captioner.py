@@ -9,17 +9,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import ClassVar
 
-from robodesc.constants import (
-    BATCH_GEOMETRY,
-    BATCH_HELD,
-    BATCH_IMAGES,
-    BATCH_JOINTS,
-    BATCH_REGIONS,
-    BATCH_ROLES,
-    BATCH_TARGET,
-    BATCH_TOKENS,
-    BATCH_WHITE,
-)
+from robodesc import constants
 from robodesc.data.grounding import CARTESIAN_DIM
 from robodesc.data.regions import EfficientNetLite0Regions
 from robodesc.models.configuration import ModelConfig, RegionGrid
@@ -252,18 +242,19 @@ class CaptionerConfig(RegionGrid, ModelConfig):
         """Batch keys the model reads for inference (``BATCH_TOKENS`` is added for training)."""
         keys = []
         if self.needs_regions:
-            keys.append(BATCH_REGIONS)
+            keys.append(constants.BATCH_REGIONS)
         if self.needs_images:
-            keys.append(BATCH_IMAGES)
+            keys.append(constants.BATCH_IMAGES)
         if self.uses_joints:
-            keys.append(BATCH_JOINTS)
+            keys.append(constants.BATCH_JOINTS)
         if self.cartesian_trace:
-            keys.append(BATCH_GEOMETRY)
+            keys.append(constants.BATCH_GEOMETRY)
         if self.uses_crops:
-            keys += [BATCH_HELD, BATCH_TARGET, BATCH_WHITE]
+            keys += [constants.BATCH_HELD, constants.BATCH_TARGET, constants.BATCH_WHITE]
         return tuple(keys)
 
     @property
     def train_keys(self) -> tuple[str, ...]:
         """Batch keys the model reads for training (the role targets too, when grounded)."""
-        return (*self.input_keys, BATCH_TOKENS, *((BATCH_ROLES,) if self.grounded else ()))
+        roles = (constants.BATCH_ROLES,) if self.grounded else ()
+        return (*self.input_keys, constants.BATCH_TOKENS, *roles)
