@@ -109,6 +109,15 @@ class ModelConfig(draccus.ChoiceRegistry, abc.ABC):
         """Batch keys (from ``robodesc.constants``) this model reads, so the loader knows what to produce."""
 
 
+class Backbone(StrEnum):
+    """Where the image region features come from."""
+
+    # Frozen ImageNet EfficientNet-Lite0 at 160 px; the loader supplies cached BATCH_REGIONS.
+    EFFICIENTNET_LITE0 = "efficientnet_lite0"
+    # SmallCNN trained end to end from BATCH_IMAGES.
+    CNN = "cnn"
+
+
 class RegionGrid:
     """Properties of a config whose images are ``n_images`` frames of ``region_grid**2`` regions each."""
 

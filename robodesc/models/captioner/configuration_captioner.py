@@ -12,7 +12,7 @@ from typing import ClassVar
 from robodesc import constants
 from robodesc.data.grounding import CARTESIAN_DIM
 from robodesc.data.regions import EfficientNetLite0Regions
-from robodesc.models.configuration import ModelConfig, RegionGrid
+from robodesc.models.configuration import Backbone, ModelConfig, RegionGrid
 
 
 class Modality(StrEnum):
@@ -21,15 +21,6 @@ class Modality(StrEnum):
     BOTH = "both"
     CONTROL = "control"
     IMAGE = "image"
-
-
-class Backbone(StrEnum):
-    """Where the image region features come from."""
-
-    # Frozen ImageNet EfficientNet-Lite0 at 160 px; the loader supplies cached BATCH_REGIONS.
-    EFFICIENTNET_LITE0 = "efficientnet_lite0"
-    # SmallCNN trained end to end from BATCH_IMAGES.
-    CNN = "cnn"
 
 
 @ModelConfig.register_subclass("captioner")
