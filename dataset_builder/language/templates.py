@@ -22,28 +22,8 @@ import re
 import string
 from collections.abc import Iterator, Mapping
 
+from . import lexicon
 from .failure_structures import FAILURE_STRUCTURES
-from .lexicon import (
-    ACTION_BASES,
-    ACTION_VERBS,
-    AGENT_NOUNS,
-    AGENT_SIDES,
-    ATTEMPT_VERBS,
-    BOWL_NOUN,
-    BOWL_SHAPES,
-    BOWL_SIZES,
-    COLOR_TERMS,
-    DETERMINERS,
-    FAILURE_TERMS,
-    LOCATION_TERMS,
-    OBJECT_TERMS,
-    PLACE_VERBS,
-    QUANTITY_TERMS,
-    RECEIVE_VERBS,
-    SAUCEPAN_FRAMES,
-    TABLE_FRAMES,
-    bowl_parts,
-)
 from .schema import Task, is_failure, tag_values, task_tags
 from .tagsets import all_tag_sets, check_tags, failure_tag_sets
 
@@ -178,42 +158,50 @@ def slot_options(tags: Mapping[str, str], slot: str) -> tuple[str, ...]:
 def _options(task: str, slot: str, key: str | tuple[str, str] | None) -> tuple[str, ...]:
     match slot:
         case "agent" | "agent1" | "agent2":
-            return tuple(f"{AGENT_SIDES[key]} {noun}" for noun in AGENT_NOUNS)
+            return tuple(f"{lexicon.AGENT_SIDES[key]} {noun}" for noun in lexicon.AGENT_NOUNS)
         case "verb":
-            return tuple(active for active, _ in ACTION_VERBS[task])
+            return tuple(active for active, _ in lexicon.ACTION_VERBS[task])
         case "verb_pass":
-            return tuple(passive for _, passive in ACTION_VERBS[task])
+            return tuple(passive for _, passive in lexicon.ACTION_VERBS[task])
         case "receive":
-            return RECEIVE_VERBS
+            return lexicon.RECEIVE_VERBS
         case "try":
-            return ATTEMPT_VERBS
+            return lexicon.ATTEMPT_VERBS
         case "base":
-            return ACTION_BASES[task]
+            return lexicon.ACTION_BASES[task]
         case "fail":
-            return FAILURE_TERMS[key]
+            return lexicon.FAILURE_TERMS[key]
         case "det":
-            return DETERMINERS
+            return lexicon.DETERMINERS
         case "color" | "color1":
-            return COLOR_TERMS[key]
+            return lexicon.COLOR_TERMS[key]
         case "object" | "object1":
-            return OBJECT_TERMS[key]
+            return lexicon.OBJECT_TERMS[key]
         case "bowl":
             bowl, color = key
-            size, shape = bowl_parts(bowl)
+            size, shape = lexicon.bowl_parts(bowl)
             return tuple(
-                f"{s} {c} {sh} {BOWL_NOUN}"
-                for s in BOWL_SIZES[size]
-                for c in COLOR_TERMS[color]
-                for sh in BOWL_SHAPES[shape]
+                f"{s} {c} {sh} {lexicon.BOWL_NOUN}"
+                for s in lexicon.BOWL_SIZES[size]
+                for c in lexicon.COLOR_TERMS[color]
+                for sh in lexicon.BOWL_SHAPES[shape]
             )
         case "loc":
-            return tuple(frame.format(term) for term in LOCATION_TERMS[key] for frame in TABLE_FRAMES[key])
+            return tuple(
+                frame.format(term)
+                for term in lexicon.LOCATION_TERMS[key]
+                for frame in lexicon.TABLE_FRAMES[key]
+            )
         case "dir":
-            return tuple(frame.format(term) for frame in SAUCEPAN_FRAMES for term in LOCATION_TERMS[key])
+            return tuple(
+                frame.format(term)
+                for frame in lexicon.SAUCEPAN_FRAMES
+                for term in lexicon.LOCATION_TERMS[key]
+            )
         case "place":
-            return PLACE_VERBS
+            return lexicon.PLACE_VERBS
         case "quantity":
-            return QUANTITY_TERMS[key]
+            return lexicon.QUANTITY_TERMS[key]
     raise KeyError(f"unknown slot {slot!r}")
 
 
@@ -348,7 +336,7 @@ def _words(table: dict[str, tuple[str, ...]], failed: bool) -> set[str]:
             for name in names:
                 for phrase in slot_options(tags, name):
                     words.update(phrase.split())
-                    if name != "det" and phrase[0] in "aeiou" and "a" in DETERMINERS:
+                    if name != "det" and phrase[0] in "aeiou" and "a" in lexicon.DETERMINERS:
                         words.add("an")  # "a" + vowel is rendered "an" (_finish)
     return words
 
