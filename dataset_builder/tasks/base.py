@@ -215,3 +215,15 @@ class TaskBase:
 
     def _validated(self, tags: dict) -> dict[str, str]:
         return validate_tags({"task": self.name.value, "action": self.name.value, **tags})
+
+
+class ObjectTask(TaskBase):
+    """A task about one graspable object at a named table location (Pick, Exchange).
+
+    Its world compiles the five graspable containers; `reset_internal` places the episode's object.
+    """
+
+    objects = GRASPABLE
+
+    def reset_internal(self, world, spec: ObjectSpec, rng: np.random.Generator) -> None:
+        spec.place(world)

@@ -7,14 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dataset_builder.language.schema import Agent, Location, Task
-from dataset_builder.tasks.base import (
-    GRASPABLE,
-    Choices,
-    ObjectSpec,
-    TaskBase,
-    pick_agent,
-    sample_object_fields,
-)
+from dataset_builder.tasks.base import Choices, ObjectSpec, ObjectTask, pick_agent, sample_object_fields
 from policies_free_scripts import exchange as exchange_expert
 from policies_free_scripts.common import other
 
@@ -33,12 +26,11 @@ class ExchangeSpec(ObjectSpec):
         return other(self.giver)
 
 
-class ExchangeTask(TaskBase):
+class ExchangeTask(ObjectTask):
     """Exchange (Table 4.1: action, agent1, agent2, color, object)."""
 
     name = Task.EXCHANGE
     max_steps = 420
-    objects = GRASPABLE
 
     def sample(self, rng: np.random.Generator, choices: Choices) -> ExchangeSpec:
         giver = pick_agent(rng)
@@ -51,9 +43,6 @@ class ExchangeTask(TaskBase):
         spec = ExchangeSpec(seed=-1, giver=giver, **sample_object_fields(rng, choices, side))
         spec.yaw = self.turned(spec.yaw)  # both grippers close across the measured heading
         return spec
-
-    def reset_internal(self, world, spec: ExchangeSpec, rng: np.random.Generator) -> None:
-        spec.place(world)
 
     def expert(self, world, spec: ExchangeSpec, steps=None, fault=None):
         return exchange_expert.expert(world, spec, steps, fault)

@@ -7,14 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dataset_builder.language.schema import Agent, Location, Task
-from dataset_builder.tasks.base import (
-    GRASPABLE,
-    Choices,
-    ObjectSpec,
-    TaskBase,
-    pick_agent,
-    sample_object_fields,
-)
+from dataset_builder.tasks.base import Choices, ObjectSpec, ObjectTask, pick_agent, sample_object_fields
 from policies_free_scripts import pick as pick_expert
 
 LIFTED = 0.10  # success: the object's centre ends at least this far above where it rested
@@ -30,12 +23,11 @@ class PickSpec(ObjectSpec):
     agent: Agent = Agent.LEFT
 
 
-class PickTask(TaskBase):
+class PickTask(ObjectTask):
     """Pick (Table 4.1: action, agent, color, object, direction = where it was picked from)."""
 
     name = Task.PICK
     max_steps = 200
-    objects = GRASPABLE
     # 3.125 ms physics steps: 200/200 over seeds 0-199 (bench/experts.py), 1.6x faster than 2 ms.
     substeps = 16
 
@@ -47,7 +39,7 @@ class PickTask(TaskBase):
         return spec
 
     def reset_internal(self, world, spec: PickSpec, rng: np.random.Generator) -> None:
-        spec.place(world)
+        super().reset_internal(world, spec, rng)
         self._rest_z = None
 
     def expert(self, world, spec: PickSpec, steps=None, fault=None):
