@@ -17,30 +17,24 @@ from robodesc.models import RobodescModel
 def markdown_tables(results: dict, label: str) -> str:
     """Tag metrics in the layout of Table 4.2, then the caption metrics (Fig. 4.4's numbers)."""
 
-    def cell(v: float | None, fmt: str) -> str:
-        return "–" if v is None else format(v, fmt)
-
-    tag_head = " | ".join(TAG_METRIC_NAMES[k] for k in TAG_METRIC_KEYS)
-    tag_row = " | ".join(cell(results.get(k), ".2f") for k in TAG_METRIC_KEYS)
-    lines = [
-        f"Tag metrics (%) on {results['dataset']} "
-        f"({results['n_episodes']} episodes, {results['strategy']} decoding)",
-        "",
-        f"| Model | {tag_head} |",
-        "|---" * (len(TAG_METRIC_KEYS) + 1) + "|",
-        f"| {label} | {tag_row} |",
-    ]
-    if all(k in results for k in METRIC_KEYS):
-        cap_head = " | ".join(METRIC_NAMES[k] for k in METRIC_KEYS)
-        cap_row = " | ".join(cell(results[k], ".4f") for k in METRIC_KEYS)
-        lines += [
+    def table(title: str, keys: tuple[str, ...], names: dict[str, str], fmt: str) -> list[str]:
+        """``title`` over a one-row table of the ``keys`` of ``results`` ("–" where one is None)."""
+        cells = ("–" if results.get(k) is None else format(results[k], fmt) for k in keys)
+        return [
+            title,
             "",
-            "Caption metrics (pycocoevalcap; CIDEr-D on its x10 scale)",
-            "",
-            f"| Model | {cap_head} |",
-            "|---" * (len(METRIC_KEYS) + 1) + "|",
-            f"| {label} | {cap_row} |",
+            "| Model | " + " | ".join(names[k] for k in keys) + " |",
+            "|---" * (len(keys) + 1) + "|",
+            f"| {label} | " + " | ".join(cells) + " |",
         ]
+
+    episodes = f"{results['n_episodes']} episodes, {results['strategy']} decoding"
+    lines = table(
+        f"Tag metrics (%) on {results['dataset']} ({episodes})", TAG_METRIC_KEYS, TAG_METRIC_NAMES, ".2f"
+    )
+    if all(k in results for k in METRIC_KEYS):
+        title = "Caption metrics (pycocoevalcap; CIDEr-D on its x10 scale)"
+        lines += ["", *table(title, METRIC_KEYS, METRIC_NAMES, ".4f")]
     return "\n".join(lines) + "\n"
 
 
