@@ -204,7 +204,19 @@ class Meteor(CaptionMetric):
                 impl.meteor_p.wait()
 
 
-class Rouge(CaptionMetric):
+class _CocoScorer(CaptionMetric):
+    """A metric that pycocoevalcap scores in Python with one object, ``_impl`` (ROUGE-L, CIDEr-D)."""
+
+    _impl: object
+
+    def compute_score(self, gts: dict[str, list[str]], res: dict[str, list[str]]) -> tuple[float, np.ndarray]:
+        """See ``CaptionMetric.compute_score``."""
+        check_inputs(gts, res)
+        score, scores = self._impl.compute_score(gts, {k: res[k] for k in gts})
+        return float(score), np.asarray(scores, dtype=float)
+
+
+class Rouge(_CocoScorer):
     """ROUGE-L (longest common subsequence F-measure, beta = 1.2), as coco-caption."""
 
     name = "ROUGE_L"
@@ -214,14 +226,8 @@ class Rouge(CaptionMetric):
 
         self._impl = _Rouge()
 
-    def compute_score(self, gts: dict[str, list[str]], res: dict[str, list[str]]) -> tuple[float, np.ndarray]:
-        """See ``CaptionMetric.compute_score``."""
-        check_inputs(gts, res)
-        score, scores = self._impl.compute_score(gts, {k: res[k] for k in gts})
-        return float(score), np.asarray(scores, dtype=float)
 
-
-class Cider(CaptionMetric):
+class Cider(_CocoScorer):
     """CIDEr-D (coco-caption's "CIDEr"): n = 1..4, sigma = 6, idf from the scored references."""
 
     name = "CIDEr"
@@ -230,12 +236,6 @@ class Cider(CaptionMetric):
         from pycocoevalcap.cider.cider import Cider as _Cider
 
         self._impl = _Cider()
-
-    def compute_score(self, gts: dict[str, list[str]], res: dict[str, list[str]]) -> tuple[float, np.ndarray]:
-        """See ``CaptionMetric.compute_score``."""
-        check_inputs(gts, res)
-        score, scores = self._impl.compute_score(gts, {k: res[k] for k in gts})
-        return float(score), np.asarray(scores, dtype=float)
 
 
 class CaptionEvaluator:
