@@ -41,6 +41,7 @@ from robodesc.constants import BATCH_IMAGES, BATCH_REGIONS
 from robodesc.data import DatasetConfig, EpisodeIndex, JointSampling
 from robodesc.evaluate import CheckpointError, load_checkpoint, resolve_checkpoint
 from robodesc.inference import caption_batch, make_batch
+from robodesc.run_options import RunOptions
 
 logger = logging.getLogger(__name__)
 
@@ -50,7 +51,7 @@ class AnnotateError(ValueError):
 
 
 @dataclass
-class AnnotateConfig:
+class AnnotateConfig(RunOptions):
     """Configuration of ``python -m robodesc.annotate`` (each field is documented by the comment above it)."""
 
     # Checkpoint folder, training output_dir or Hub model id
@@ -67,10 +68,6 @@ class AnnotateConfig:
     beam_size: int | None = None
     # Processes predicting batches side by side (each loads the model); 1: this process alone
     workers: int = 2
-    # torch CPU threads per process
-    num_threads: int = 1
-    # Show a progress bar
-    progress: bool = True
 
     def __post_init__(self) -> None:
         if self.checkpoint is None:

@@ -47,6 +47,7 @@ from robodesc.models import MODELS, RobodescModel
 from robodesc.models.pretrained import CHECKPOINT_FORMAT_KEY, read_checkpoint_config
 from robodesc.predict import predict, predict_tags
 from robodesc.provenance import check_no_leakage
+from robodesc.run_options import RunOptions
 
 logger = logging.getLogger(__name__)
 
@@ -56,7 +57,7 @@ class CheckpointError(ValueError):
 
 
 @dataclass
-class EvalConfig:
+class EvalConfig(RunOptions):
     """Configuration of ``python -m robodesc.evaluate``.
 
     Attributes:
@@ -106,12 +107,8 @@ class EvalConfig:
     n_passes: int = 500
     # Seed of the stochastic forward pass
     seed: int = 0
-    # torch CPU threads
-    num_threads: int = 1
     # cpu | cuda
     device: str = "cpu"
-    # Show progress bars
-    progress: bool = True
     # Decoding options of the model to switch off, e.g. [trace_probe] (an ablation on the same weights)
     off: list[str] = field(default_factory=list)
 

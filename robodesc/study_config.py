@@ -11,6 +11,7 @@ import draccus
 from robodesc.data import DatasetConfig
 from robodesc.models.captioner import CaptionerConfig
 from robodesc.models.m2t import M2TConfig
+from robodesc.run_options import RunOptions
 from robodesc.study_report import GENERALIZATION_NAMES, ROWS, TABLE_ROWS
 
 # Model widths per `--scale.size`: (captioner fields, M2T fields). "thesis" is both models' thesis preset.
@@ -69,7 +70,7 @@ class StudyScale:
 
 
 @dataclass
-class ComparisonConfig:
+class ComparisonConfig(RunOptions):
     """Configuration of ``python -m robodesc.study comparison`` (Table 4.2).
 
     Attributes:
@@ -118,12 +119,8 @@ class ComparisonConfig:
     figures: bool = True
     # Retrain rows that already have results
     rerun: bool = False
-    # torch CPU threads
-    num_threads: int = 1
     # cpu | cuda
     device: str = "cpu"
-    # Progress bars
-    progress: bool = True
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.rows or ()) - set(ROWS))
@@ -153,7 +150,7 @@ class GeneralizationSets:
 
 
 @dataclass
-class GeneralizationConfig:
+class GeneralizationConfig(RunOptions):
     """Configuration of ``python -m robodesc.study generalization`` (Table 4.3).
 
     Attributes:
@@ -184,12 +181,8 @@ class GeneralizationConfig:
     caption_metrics: bool = True
     # Evaluation figures
     figures: bool = False
-    # torch CPU threads
-    num_threads: int = 1
     # cpu | cuda
     device: str = "cpu"
-    # Progress bars
-    progress: bool = True
 
     def __post_init__(self) -> None:
         if not any(getattr(self.sets, f.name) for f in dataclasses.fields(GeneralizationSets)):

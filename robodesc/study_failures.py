@@ -17,6 +17,7 @@ from pathlib import Path
 
 from robodesc.data import DatasetConfig
 from robodesc.metrics import FAILURE_METRIC_KEYS, TAG_METRIC_KEYS
+from robodesc.run_options import RunOptions
 from robodesc.study_config import command_line
 from robodesc.study_report import best_checkpoints, failures_markdown, mean_sd
 
@@ -24,7 +25,7 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass
-class FailureStudyConfig:
+class FailureStudyConfig(RunOptions):
     """Configuration of ``python -m robodesc.study failures``.
 
     Attributes:
@@ -49,12 +50,8 @@ class FailureStudyConfig:
     output_dir: str = "outputs/study"
     # Evaluated episodes cap (None: all)
     eval_episodes: int | None = None
-    # torch CPU threads
-    num_threads: int = 1
     # cpu | cuda
     device: str = "cpu"
-    # Progress bars
-    progress: bool = True
 
     def __post_init__(self) -> None:
         if self.eval_episodes is not None and self.eval_episodes < 1:

@@ -9,10 +9,11 @@ from robodesc.data import CaptionChoice, DatasetConfig, JointSampling
 from robodesc.data.episodes import parse_pairs
 from robodesc.models import ModelConfig
 from robodesc.models.captioner import CaptionerConfig
+from robodesc.run_options import RunOptions
 
 
 @dataclass
-class TrainConfig:
+class TrainConfig(RunOptions):
     """Configuration of ``python -m robodesc.train``.
 
     Attributes:
@@ -99,16 +100,12 @@ class TrainConfig:
     save_every: int = 1000
     # Logging interval in steps
     log_every: int = 50
-    # torch CPU threads per process
-    num_threads: int = 1
     # DataLoader workers
     num_workers: int = 0
     # auto | cpu | cuda
     device: str = "auto"
     # Continue from output_dir/checkpoints/last
     resume: bool = False
-    # Show progress bars
-    progress: bool = True
 
     def __post_init__(self) -> None:
         self.captions = CaptionChoice(self.captions)
