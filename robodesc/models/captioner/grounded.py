@@ -27,6 +27,7 @@ ACTIONS = tuple(t.value for t in Task)  # order of the action role's values
 # Roles read from the crops; the rest from the trace encoding and the geometry.
 HELD_ROLES = (Role.HELD_OBJECT, Role.HELD_COLOR)
 TARGET_ROLES = (Role.TARGET_OBJECT, Role.TARGET_COLOR)
+GEOMETRY_ROLES = (Role.QUANTITY,)  # read from the event geometry alone (the trace encoding memorises)
 
 
 def admissible_masks() -> dict[Role, Tensor]:
@@ -129,6 +130,8 @@ class RoleHeads(nn.Module):
         self.geometry_dim = geometry_dim
         for role in self.roles:  # a trace role reads the trunk's hidden layer and the geometry itself
             width = crop_dim if crops and role in HELD_ROLES + TARGET_ROLES else hidden + geometry_dim
+            if role in GEOMETRY_ROLES and geometry_dim:
+                width = geometry_dim
             self.heads[role.value] = nn.Linear(width, len(role_values(role)))
         for role, mask in admissible_masks().items():
             self.register_buffer(f"admissible_{role.value}", mask, persistent=False)
@@ -165,6 +168,8 @@ class RoleHeads(nn.Module):
             h = self.drop(self.held(held))  # (B, crop_dim)
             t = self.drop(self.target(target))  # (B, crop_dim)
             feats = dict.fromkeys(HELD_ROLES, h) | dict.fromkeys(TARGET_ROLES, t)
+        if self.geometry_dim:
+            feats |= dict.fromkeys(GEOMETRY_ROLES, z[:, -self.geometry_dim :])
         return {r: self.heads[r.value](feats.get(r, z)) for r in self.roles}
 
     def masked(self, logits: dict[Role, Tensor], action: Tensor) -> dict[Role, Tensor]:
