@@ -27,12 +27,28 @@ def test_the_turn_is_measured_in_size_and_speed():
     assert _tilt(0.0, 1.0)["turn_rate"] == 0.0  # nothing turned
 
 
+def _role(heads: RoleHeads, name: str):
+    return next(r for r in heads.roles if r.value == name)
+
+
 def test_the_trace_roles_read_the_geometry_itself():
-    heads = RoleHeads(trunk_dim=8 + len(GEOMETRY_NAMES), crops=False, geometry_dim=len(GEOMETRY_NAMES))
+    g = len(GEOMETRY_NAMES)
+    heads = RoleHeads(trunk_dim=8 + g, crops=False, geometry_dim=g)
     heads.eval()
-    trunk = torch.zeros(2, 8 + len(GEOMETRY_NAMES), requires_grad=True)
+    trunk = torch.randn(2, 8 + g, requires_grad=True)
     logits = heads(trunk)
-    logits[next(r for r in heads.roles if r.value == "quantity")].sum().backward()
-    # through the skip, every geometry column moves the quantity logits even where the trunk's ReLU is off
-    grad = trunk.grad[:, 8:]
-    assert grad.abs().sum() > 0 and heads.heads["quantity"].in_features == 128 + len(GEOMETRY_NAMES)
+    logits[_role(heads, "agent")].sum().backward()
+    # through the skip, every geometry column moves the agent logits even where the trunk's ReLU is off
+    assert (trunk.grad[:, 8:].abs().sum(0) > 0).all() and heads.heads["agent"].in_features == 128 + g
+
+
+def test_quantity_reads_the_geometry_alone():
+    g = len(GEOMETRY_NAMES)
+    heads = RoleHeads(trunk_dim=8 + g, crops=False, geometry_dim=g)
+    heads.eval()
+    trunk = torch.randn(2, 8 + g, requires_grad=True)
+    heads(trunk)[_role(heads, "quantity")].sum().backward()
+    assert heads.heads["quantity"].in_features == g
+    assert (
+        trunk.grad[:, :8].abs().sum() == 0 and trunk.grad[:, 8:].abs().sum() > 0
+    )  # the trace encoding: no say

@@ -9,10 +9,10 @@ What was held and its colour are read from a crop of the start frame where the f
 (`robodesc.data.grounding`), the bowl and its colour from the crop under the largest turn: the object's
 own pixels, whatever the task. The crops are white-balanced against the table's colour in the same frame,
 and in training they are re-lit at random (`relight`), so a tinted or dimmed light changes little of
-what the classifiers see. Who acted, where and how much come from the joint/Cartesian trace encoding and
-the events' geometry; each of those heads reads the geometry itself beside the trunk's hidden layer (a
-pour's quantity is a matter of how far and how fast it tilted, which the wide trace encoding drowned:
-without the skip the quantity head stayed at the majority class).
+what the classifiers see. Who acted and where come from the joint/Cartesian trace encoding and the
+events' geometry; each of those heads reads the geometry itself beside the trunk's hidden layer. How much
+was poured is read from the geometry alone: it is a matter of how far and how fast the object tilted, and
+a head that also reads the trace encoding fits the training pours through it and names fewer on val.
 """
 
 from __future__ import annotations
