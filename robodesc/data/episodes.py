@@ -348,7 +348,7 @@ def _fixed_list_to_numpy(column: object) -> np.ndarray:
     """A (fixed size) list<float> arrow column -> (N, D) float32 array."""
     import pyarrow.compute as pc
 
-    flat = pc.list_flatten(column).to_numpy().astype(np.float32, copy=False)
+    flat = pc.list_flatten(column).to_numpy().astype(np.float32)  # a writable copy of arrow's buffers
     return flat.reshape(len(column), -1)
 
 
