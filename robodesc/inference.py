@@ -120,6 +120,6 @@ def caption_batch(
 ) -> Captions:
     """Decode one sentence per example of ``batch`` (beam search by default, the model's width)."""
     gen = model.generate_ids(batch, strategy=strategy, beam_size=beam_size)
-    sentences = model.finish_sentences(model.vocab.decode_batch(gen.tokens.tolist()), batch)
+    sentences = model.finish_sentences(model.vocab.decode_batch(gen.tokens.tolist()), batch, gen.memory)
     n = (gen.tokens != PAD_ID).sum(dim=1).clamp(min=1)
     return Captions(gen.tokens, sentences, (gen.scores / n).exp().tolist())

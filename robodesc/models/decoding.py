@@ -7,13 +7,16 @@ A model exposes one step function (meshed-memory-transformer's ``CaptioningModel
 where ``state`` is whatever the model carries between steps (a GRU hidden state for the captioner, cached
 keys for a transformer). Beam search also needs ``reorder(state, index)`` that picks rows ``index`` (N,)
 of the state. Encoder outputs that are the same for every beam of one example (e.g. projected attention
-keys) live in the step's closure, repeated once per beam, and never need reordering.
+keys) live in the step's closure, repeated once per beam, and never need reordering. A step that takes a
+third argument (``live_rows=True``) gets the ``StepRows`` of each step: which rows can still change the
+result and which of them share a state, so that it may skip work for the others (the captioner's
+attention does).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
@@ -72,6 +75,72 @@ def decode_args(
 
 
 @dataclass
+class StepRows:
+    """The rows of one beam step whose output can change the result, and which of them share a state.
+
+    A finished beam, a beam at -inf and every beam of a decided example (its best beam has finished
+    strictly ahead of all the others, so no later step can change its winner) may get any finite output;
+    rows extended from the same parent hold the same state, so what depends on the state alone can be
+    computed once per parent (at the rows of ``runs``) and copied to ``dups``.
+
+    Attributes:
+        runs: (start, stop) ranges of the rows that matter, one row per distinct parent.
+        dups: (D,) the other rows that matter.
+        dup_src: (D,) a row of ``runs`` with each dup's parent.
+        decided: (B,) the examples decided so far.
+        buffers: Scratch tensors a step keeps for the whole search (``buffer``).
+    """
+
+    runs: list[tuple[int, int]]
+    dups: Tensor
+    dup_src: Tensor
+    decided: Tensor
+    buffers: dict = field(default_factory=dict)
+
+    def buffer(self, key: object, like: Tensor) -> Tensor:
+        """A tensor shaped as ``like`` kept under ``key`` for the whole search (zeros when made)."""
+        if key not in self.buffers:
+            self.buffers[key] = torch.zeros_like(like)
+        return self.buffers[key]
+
+    @classmethod
+    def start(cls, beam_scores: Tensor) -> StepRows:
+        """The first step's, from the beams' scores (B, K): beam 0 of every example."""
+        keep = beam_scores.isfinite().view(-1)
+        parents = torch.arange(len(keep), device=keep.device)
+        return cls.of(parents, keep, torch.zeros_like(keep[: len(beam_scores)]), {})
+
+    def after(self, parents: Tensor, beam_scores: Tensor, finished: Tensor) -> StepRows:
+        """The next step's, from each row's parent row (N,) and the beams' scores and ends (B, K)."""
+        decided = self.decided | _decided(beam_scores, finished)
+        dead = finished | beam_scores.isneginf() | decided[:, None]
+        return StepRows.of(parents, ~dead.view(-1), decided, self.buffers)
+
+    @classmethod
+    def of(cls, parents: Tensor, keep: Tensor, decided: Tensor, buffers: dict) -> StepRows:
+        """From each row's parent row (N,) and whether it matters (N,) bool."""
+        live = keep.nonzero().squeeze(1)  # (L,)
+        first, slot = torch.unique(parents[live], return_inverse=True)
+        rep = torch.full_like(first, len(keep)).scatter_reduce_(0, slot, live, "amin")  # first row of each
+        src = rep[slot]  # (L,)
+        dup = live != src
+        runs: list[tuple[int, int]] = []
+        for row in rep.sort().values.tolist():
+            if runs and runs[-1][1] == row:
+                runs[-1] = (runs[-1][0], row + 1)
+            else:
+                runs.append((row, row + 1))
+        return cls(runs, live[dup], src[dup], decided, buffers)
+
+
+def _decided(beam_scores: Tensor, finished: Tensor) -> Tensor:
+    """(B,) examples whose best beam has finished with a score above every other beam's."""
+    top = beam_scores.topk(min(2, beam_scores.shape[1]), dim=1).values  # (B, <=2)
+    lead = finished.gather(1, beam_scores.argmax(dim=1, keepdim=True)).squeeze(1)
+    return lead if top.shape[1] == 1 else lead & (top[:, 0] > top[:, 1])
+
+
+@dataclass
 class GenerationOutput:
     """Result of decoding.
 
@@ -81,11 +150,14 @@ class GenerationOutput:
         scores: (B,) summed log-probabilities of the returned tokens (``<eos>`` included).
         image_attention: (B, L, R) attention weights of the step that produced each token (zeros after
             ``<eos>``), when requested and the model provides them; else None.
+        memory: What the model encoded the batch into (one row per example), for a caller that reads more
+            from it (a grounded captioner's role heads), or None.
     """
 
     tokens: Tensor
     scores: Tensor
     image_attention: Tensor | None = None
+    memory: Any = None
 
 
 def greedy_search(
@@ -141,6 +213,7 @@ def beam_search(
     n_steps: int,
     device: torch.device,
     keep_attention: bool = False,
+    live_rows: bool = False,
 ) -> GenerationOutput:
     """Beam search batched over B x K rows, ranking by summed log-probabilities (no length normalisation).
 
@@ -157,6 +230,7 @@ def beam_search(
         n_steps: Maximum number of generated tokens (``<eos>`` included).
         device: Device of the decoder.
         keep_attention: Collect the attention weights ``step`` returns.
+        live_rows: Call ``step(tokens, state, rows)`` with the ``StepRows`` of each step.
 
     Returns:
         The best beam of every example.
@@ -171,8 +245,9 @@ def beam_search(
     attention = None
     row_offset = (torch.arange(B, device=device) * K)[:, None]  # (B, 1)
     pad_only = None
+    rows = StepRows.start(beam_scores) if live_rows else None
     for _ in range(n_steps):
-        log_probs, state, weights = step(tokens, state)  # (B*K, V)
+        log_probs, state, weights = step(tokens, state, *([rows] if live_rows else []))  # (B*K, V)
         V = log_probs.shape[-1]
         if pad_only is None:
             pad_only = torch.full((V,), float("-inf"), device=device)
@@ -192,8 +267,10 @@ def beam_search(
                 else torch.cat([_pick(attention, source), weights[:, :, None]], 2)
             )
         finished = _pick(finished, source) | (tokens == EOS_ID)
-        state = reorder(state, (row_offset + source).view(B * K))
+        parents = (row_offset + source).view(B * K)
+        state = reorder(state, parents)
         tokens = tokens.view(B * K)
+        rows = rows.after(parents, beam_scores, finished) if live_rows else None
         # Scores only fall as beams grow: once the best finished beam scores at least as well as every live
         # one, no later step can change the winner, so stopping here gives the identical result.
         best_finished = beam_scores.masked_fill(~finished, float("-inf")).max(dim=1).values  # (B,)
@@ -201,11 +278,11 @@ def beam_search(
         if bool((best_finished >= best_live).all()):
             break
     best = beam_scores.argmax(dim=1)  # (B,)
-    rows = torch.arange(B, device=device)
+    example = torch.arange(B, device=device)
     return GenerationOutput(
-        tokens=history[rows, best],  # (B, L)
-        scores=beam_scores[rows, best],
-        image_attention=attention[rows, best] if attention is not None else None,  # (B, L, R)
+        tokens=history[example, best],  # (B, L)
+        scores=beam_scores[example, best],
+        image_attention=attention[example, best] if attention is not None else None,  # (B, L, R)
     )
 
 

@@ -50,6 +50,8 @@ class CaptionGeneration:
 
     # Rows per forward of the stochastic forward pass (bounds its memory).
     stochastic_rows: ClassVar[int] = 1024
+    # Whether ``step`` takes a beam search's ``StepRows`` as a fourth argument.
+    steps_on_live_rows: ClassVar[bool] = False
 
     @abc.abstractmethod
     def teacher_forced_logits(self, batch: dict[str, Tensor], inputs: Tensor) -> Tensor:
@@ -90,10 +92,13 @@ class CaptionGeneration:
         """
         return {}
 
-    def finish_sentences(self, sentences: list[str], batch: dict[str, Tensor]) -> list[str]:
+    def finish_sentences(
+        self, sentences: list[str], batch: dict[str, Tensor], memory: Any = None
+    ) -> list[str]:
         """The decoded sentences as the model gives them out.
 
-        Unchanged by default; a model that writes open value slots fills them here.
+        Unchanged by default; a model that writes open value slots fills them here. ``memory``: the batch as
+        ``encode_for_decoding`` gave it (``GenerationOutput.memory``), not encoded again when given.
         """
         return sentences
 
@@ -157,7 +162,7 @@ class CaptionGeneration:
         state = self.initial_state(memory)
         B, device = state.shape[0], state.device
         if strategy == DecodeStrategy.GREEDY:
-            return greedy_search(
+            out = greedy_search(
                 lambda tokens, s: self.step(tokens, s, memory),
                 state,
                 batch_size=B,
@@ -165,18 +170,21 @@ class CaptionGeneration:
                 device=device,
                 keep_attention=return_attention,
             )
-        # Encoded once per example, then shared by its beams: (B, ...) -> (B * K, ...), example-major.
-        memory = memory.repeat_interleave(beam_size)
-        return beam_search(
-            lambda tokens, s: self.step(tokens, s, memory),
-            state.repeat_interleave(beam_size, dim=0),
-            reorder=lambda s, index: s.index_select(0, index),
-            batch_size=B,
-            beam_size=beam_size,
-            n_steps=max_len - 1,
-            device=device,
-            keep_attention=return_attention,
-        )
+        else:  # encoded once per example, then shared by its beams: (B, ...) -> (B * K, ...), example-major
+            beams = memory.repeat_interleave(beam_size)
+            out = beam_search(
+                lambda tokens, s, *rows: self.step(tokens, s, beams, *rows),
+                state.repeat_interleave(beam_size, dim=0),
+                reorder=lambda s, index: s.index_select(0, index),
+                batch_size=B,
+                beam_size=beam_size,
+                n_steps=max_len - 1,
+                device=device,
+                keep_attention=return_attention,
+                live_rows=self.steps_on_live_rows,
+            )
+        out.memory = memory
+        return out
 
     @torch.no_grad()
     def generate(
@@ -210,7 +218,7 @@ class CaptionGeneration:
                 f"{type(self).__name__}.generate needs a vocabulary: pass `vocab=` or use generate_ids()."
             )
         out = self.generate_ids(batch, max_len, strategy, beam_size, return_attention, off)
-        sentences = self.finish_sentences(self.vocab.decode_batch(out.tokens.tolist()), batch)
+        sentences = self.finish_sentences(self.vocab.decode_batch(out.tokens.tolist()), batch, out.memory)
         if not return_attention:
             return sentences
         if out.image_attention is None:

@@ -95,3 +95,54 @@ def test_batched_beam_equals_the_reference_on_a_random_captioner():
         tokens, score = reference_beam(lambda t, s, m=one: model.step(t, s, m), one.init_hidden, 4, 7)
         assert strip(out.tokens[b].tolist()) == strip(tokens)
         assert out.scores[b].item() == pytest.approx(score, abs=1e-4)
+
+
+def _random_captioner(hidden: int, seed: int):
+    from robodesc.data.vocab import Vocabulary
+    from robodesc.models.captioner import CaptionerConfig, CaptionerModel
+
+    torch.manual_seed(seed)
+    vocab = Vocabulary.build(["the left robot took the red mug from the table", "a right arm poured it"])
+    cfg = CaptionerConfig(n_joint_steps=8, vocab_size=len(vocab), hidden=hidden, embed_dim=8, grounded=False,
+                          max_len=10)  # fmt: skip
+    model = CaptionerModel(cfg, vocab).eval()
+    batch = {
+        BATCH_REGIONS: torch.rand(6, cfg.n_regions, cfg.feature_dim),
+        BATCH_JOINTS: torch.randn(6, 8, 14),
+    }
+    return model, batch
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("beam_size", [1, 2, 5])
+def test_live_rows_give_the_same_bits_as_every_row(seed, beam_size):
+    """The captioner's beam step computes its attention only at the rows that matter: same ids and bits."""
+    model, batch = _random_captioner(hidden=32, seed=seed)
+    memory = model.encode_for_decoding(batch, frozenset())
+    beams = memory.repeat_interleave(beam_size)
+    with torch.no_grad():
+        every = beam_search(lambda t, s: model.step(t, s, beams), beams.init_hidden,
+                            lambda s, i: s.index_select(0, i), 6, beam_size, 9, torch.device("cpu"),
+                            keep_attention=True)  # fmt: skip
+    live = model.generate_ids(batch, strategy="beam", beam_size=beam_size, max_len=10, return_attention=True)
+    assert model.steps_on_live_rows
+    assert torch.equal(live.tokens, every.tokens)
+    assert torch.equal(live.scores, every.scores)  # bit for bit, not approximately
+    assert torch.equal(live.image_attention, every.image_attention)
+
+
+def test_live_sum_without_shared_states_computes_every_live_row():
+    """Rows said to share a parent whose states differ are each computed (the copy is only a shortcut)."""
+    from robodesc.models.captioner.blocks import AdditiveAttention
+    from robodesc.models.decoding import StepRows
+
+    torch.manual_seed(0)
+    attention = AdditiveAttention(32)
+    query, keys, values = torch.randn(6, 32), torch.randn(6, 5, 32), torch.randn(6, 5, 32)
+    keep = torch.tensor([True, True, False, True, True, True])
+    rows = StepRows.of(torch.tensor([0, 0, 2, 3, 3, 5]), keep, torch.zeros(2, dtype=torch.bool), {})
+    assert rows.dups.tolist() == [1, 4]  # said to share a parent with rows 0 and 3
+    with torch.no_grad():
+        context, weights = attention(query, keys, values, rows)
+        ref_context, ref_weights = attention(query, keys, values)
+    assert torch.equal(context[keep], ref_context[keep]) and torch.equal(weights[keep], ref_weights[keep])

@@ -12,7 +12,12 @@ from torch import Tensor, nn
 from robodesc.constants import BATCH_IMAGES, BATCH_JOINTS, BATCH_REGIONS
 from robodesc.models.backbones import SmallCNN
 from robodesc.models.captioner.configuration_captioner import Backbone, CaptionerConfig
+from robodesc.models.decoding import StepRows
 from robodesc.models.normalize import JointNormalizer
+
+# Elementwise kernels run the last numel % 32 elements of a tensor on a scalar path: rows of a multiple of
+# 32 elements give each element the same path whichever rows are picked.
+_VECTOR_BLOCK = 32
 
 
 class AdditiveAttention(nn.Module):
@@ -35,22 +40,45 @@ class AdditiveAttention(nn.Module):
         """(B, N, H) values -> (B, N, H) keys; call once per sequence."""
         return self.key_proj(values)
 
-    def forward(self, query: Tensor, keys: Tensor, values: Tensor) -> tuple[Tensor, Tensor]:
+    def forward(
+        self, query: Tensor, keys: Tensor, values: Tensor, rows: StepRows | None = None
+    ) -> tuple[Tensor, Tensor]:
         """Attend.
 
         Args:
             query: (B, H) decoder state.
             keys: (B, N, H) output of ``project_keys``.
             values: (B, N, H) the encoded set.
+            rows: In a beam search, the rows that matter: the tanh, most of a step's time, is computed only
+                there, once per distinct state; every matrix product keeps the whole batch's shape, so those
+                rows get the same bits as without ``rows``.
 
         Returns:
             Context (B, H) and attention weights (B, N).
         """
-        # tanh in place: the (B, N, H) sum is the largest tensor of a decoding step, made once, not twice
-        energy = self.score((self.query_proj(query).unsqueeze(1) + keys).tanh_()).squeeze(-1)  # (B, N)
+        q = self.query_proj(query)  # (B, H)
+        if rows is None or keys[0].numel() % _VECTOR_BLOCK:
+            # tanh in place: the (B, N, H) sum is the largest tensor of a decoding step, made once, not twice
+            summed = (q.unsqueeze(1) + keys).tanh_()
+        else:
+            summed = self._live_sum(q, keys, rows)
+        energy = self.score(summed).squeeze(-1)  # (B, N)
         weights = energy.softmax(dim=-1)
         context = torch.bmm(weights.unsqueeze(1), values).squeeze(1)  # (B, H)
         return context, weights
+
+    def _live_sum(self, q: Tensor, keys: Tensor, rows: StepRows) -> Tensor:
+        """(B, N, H) tanh(q + K) at the rows that matter; the other rows keep earlier (finite) values."""
+        summed = rows.buffer(self, keys)
+        for start, stop in rows.runs:
+            torch.add(keys[start:stop], q[start:stop].unsqueeze(1), out=summed[start:stop]).tanh_()
+        same = torch.equal(q.index_select(0, rows.dups), q.index_select(0, rows.dup_src))
+        for dup, src in zip(rows.dups.tolist(), rows.dup_src.tolist(), strict=True):
+            if same:  # one parent, one state: its sum copied
+                summed[dup].copy_(summed[src])
+            else:
+                torch.add(keys[dup], q[dup], out=summed[dup]).tanh_()
+        return summed
 
 
 class ContextSelfAttention(nn.Module):

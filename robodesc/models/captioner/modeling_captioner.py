@@ -22,6 +22,7 @@ from robodesc.models.base import RobodescModel
 from robodesc.models.captioner.configuration_captioner import CaptionerConfig
 from robodesc.models.captioner.grounded import ACTIONS, role_values
 from robodesc.models.captioner.network import Captioner, EncoderMemory
+from robodesc.models.decoding import StepRows
 from robodesc.models.generation import check_batch_keys
 
 logger = logging.getLogger(__name__)
@@ -41,6 +42,7 @@ class CaptionerModel(RobodescModel):
 
     config_class = CaptionerConfig
     name = "captioner"
+    steps_on_live_rows = True
 
     def __init__(self, config: CaptionerConfig, vocab: Vocabulary | None = None) -> None:
         super().__init__(config, vocab)  # checks len(vocab) == config.vocab_size
@@ -99,7 +101,7 @@ class CaptionerModel(RobodescModel):
         return memory.init_hidden
 
     def step(
-        self, tokens: Tensor, hidden: Tensor, memory: EncoderMemory
+        self, tokens: Tensor, hidden: Tensor, memory: EncoderMemory, rows: StepRows | None = None
     ) -> tuple[Tensor, Tensor, Tensor | None]:
         """One decoding step shared by every strategy.
 
@@ -107,24 +109,30 @@ class CaptionerModel(RobodescModel):
             tokens: (N,) previous token ids.
             hidden: (N, H) decoder state.
             memory: Encoder memory with batch N.
+            rows: In a beam search, the rows that matter (``robodesc.models.decoding.StepRows``).
 
         Returns:
             Log-probabilities of the next token (N, V), renormalised with ``<pad>`` and ``<sos>`` excluded,
             the new state (N, H) and the image attention weights (N, R) or None.
         """
         emb = self.model.dropout(self.model.embedding(tokens))  # (N, E)
-        hidden, image_weights = self.model.decode_step(emb, hidden, memory)
+        hidden, image_weights = self.model.decode_step(emb, hidden, memory, rows)
         logits = self.model.logits(hidden).float()  # (N, V)
         logits[:, [PAD_ID, SOS_ID]] = float("-inf")
         return logits.log_softmax(dim=-1), hidden, image_weights
 
     @torch.no_grad()
-    def predict_roles(self, batch: dict[str, Tensor]) -> list[dict[str, str]] | None:
-        """Per example, the role heads' action and each role's admissible value (None if not grounded)."""
+    def predict_roles(
+        self, batch: dict[str, Tensor], memory: EncoderMemory | None = None
+    ) -> list[dict[str, str]] | None:
+        """Per example, the role heads' action and each role's admissible value (None if not grounded).
+
+        ``memory``: the batch encoded already (``GenerationOutput.memory``).
+        """
         if self.model.roles is None:
             return None
         check_batch_keys(batch, self.config.input_keys, self.config.label)
-        logits = self.model.role_logits(batch, self.model.encode(batch))
+        logits = self.model.role_logits(batch, memory if memory is not None else self.model.encode(batch))
         action = logits[Role.ACTION].argmax(dim=-1)  # (B,)
         masked = self.model.roles.masked(logits, action)
         picks = {r: masked[r].argmax(dim=-1).tolist() for r in self.model.roles.roles}
@@ -139,9 +147,11 @@ class CaptionerModel(RobodescModel):
             out.append(row)
         return out
 
-    def finish_sentences(self, sentences: list[str], batch: dict[str, Tensor]) -> list[str]:
+    def finish_sentences(
+        self, sentences: list[str], batch: dict[str, Tensor], memory: EncoderMemory | None = None
+    ) -> list[str]:
         """Open slots filled with the role heads' answers (a model that is not grounded: unchanged)."""
-        roles = self.predict_roles(batch)
+        roles = self.predict_roles(batch, memory)
         if roles is None:
             return sentences
         return [realize(s, tags_of(r["action"], r)) for s, r in zip(sentences, roles, strict=True)]

@@ -40,6 +40,7 @@ from robodesc.models.captioner.blocks import (
 )
 from robodesc.models.captioner.configuration_captioner import CaptionerConfig, Modality
 from robodesc.models.captioner.grounded import RoleHeads, relight, white_balance
+from robodesc.models.decoding import StepRows
 
 
 @dataclass
@@ -140,13 +141,16 @@ class Captioner(nn.Module):
             held, target = white_balance(held, white_h), white_balance(target, white)
         return self.roles(torch.cat(trunk, dim=1), held, target)
 
-    def decode_step(self, emb: Tensor, hidden: Tensor, memory: EncoderMemory) -> tuple[Tensor, Tensor | None]:
+    def decode_step(
+        self, emb: Tensor, hidden: Tensor, memory: EncoderMemory, rows: StepRows | None = None
+    ) -> tuple[Tensor, Tensor | None]:
         """One decoder step (eq. 3.4-3.9) from an embedded previous word.
 
         Args:
             emb: (N, E) embedded (and dropped-out) previous word.
             hidden: (N, H) previous decoder state D_hidden.
             memory: Encoder memory with batch N.
+            rows: In a beam search, the rows that matter (``AdditiveAttention``).
 
         Returns:
             New state (N, H) and the image attention weights (N, R) (None without images).
@@ -155,11 +159,11 @@ class Captioner(nn.Module):
         image_weights = None
         if self.image_attention is not None:
             c_i, image_weights = self.image_attention(
-                hidden, memory.image_keys, memory.image_values
+                hidden, memory.image_keys, memory.image_values, rows
             )  # (N, H)
             contexts.append(c_i)
         if self.joint_attention is not None:
-            c_j, _ = self.joint_attention(hidden, memory.joint_keys, memory.joint_values)  # (N, H)
+            c_j, _ = self.joint_attention(hidden, memory.joint_keys, memory.joint_values, rows)  # (N, H)
             contexts.append(c_j)
         if self.fusion is not None:
             context, _ = self.fusion(torch.stack(contexts, dim=1))  # (N, M, H) -> (N, H)
