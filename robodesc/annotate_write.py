@@ -161,23 +161,51 @@ def _staged_rows(table: pa.Table, start: int, n: int, pred: dict | None) -> tupl
     return persistent, events
 
 
+def _record(table: pa.Table, path: Path, start: int, n: int, tasks: dict[int, str]):
+    """The ``EpisodeRecord`` of rows ``start:start + n`` of a file, as ``iter_episodes`` reads it."""
+    from lerobot.annotations.steerable_pipeline.reader import EpisodeRecord
+
+    rows = table.slice(start, n)
+    task = int(rows.column("task_index")[0].as_py()) if "task_index" in table.column_names else None
+    return EpisodeRecord(
+        episode_index=int(rows.column("episode_index")[0].as_py()),
+        episode_task=tasks.get(task, "") if task is not None else "",
+        frame_timestamps=tuple(rows.column("timestamp").to_pylist()),
+        frame_indices=tuple(
+            rows.column("frame_index").to_pylist()
+            if "frame_index" in table.column_names
+            else range(start, start + n)
+        ),
+        data_path=path,
+        row_offset=start,
+        row_count=n,
+    )
+
+
 def _write_frames(root: Path, preds: dict[int, dict], task_index: dict[int, int]) -> None:
-    """Per-frame predicted tags and confidence, new task indices, and the language rows, in the data files."""
-    from lerobot.annotations.steerable_pipeline.reader import iter_episodes
+    """Per-frame predicted tags and confidence, new task indices, and the language rows, in the data files.
+
+    Each file is read once here and once by lerobot's writer, which rewrites it whole: what is written here
+    in between is a plain table, and the writer's episode records come from the table in memory.
+    """
     from lerobot.annotations.steerable_pipeline.staging import EpisodeStaging
     from lerobot.annotations.steerable_pipeline.writer import LanguageColumnsWriter
+    from lerobot.datasets.io_utils import load_tasks
 
-    stage = Path(tempfile.mkdtemp(prefix="robodesc-annotate-"))
+    tasks = {int(i): str(t) for t, i in load_tasks(root)["task_index"].items()}
+    tag_text = {e: json.dumps(p["tags"]) for e, p in preds.items()}  # once per episode, not per frame
+    stage, records = Path(tempfile.mkdtemp(prefix="robodesc-annotate-")), []
     try:
         for path in sorted((root / "data").rglob("*.parquet")):
             table = pq.read_table(path)
             eps = table.column("episode_index").to_numpy()
             # episode -> (first row, rows): the files hold each episode's rows together, in order
-            starts = {int(e): int(s) for e, s in zip(*np.unique(eps, return_index=True), strict=True)}
-            counts = {int(e): int(c) for e, c in zip(*np.unique(eps, return_counts=True), strict=True)}
-            line = [preds.get(int(e)) for e in eps]
-            tags = pa.array([json.dumps(p["tags"]) if p else "" for p in line], pa.string())
-            conf = pa.array([p["confidence"] if p else float("nan") for p in line], pa.float32())
+            firsts, starts, counts = np.unique(eps, return_index=True, return_counts=True)
+            per_row = eps.tolist()
+            tags = pa.array([tag_text.get(e, "") for e in per_row], pa.string())
+            conf = pa.array(
+                [preds[e]["confidence"] if e in preds else float("nan") for e in per_row], pa.float32()
+            )
             for name, col in ((PREDICTED_TAGS, tags), (PREDICTED_CONFIDENCE, conf)):
                 i = table.schema.get_field_index(name)
                 table = table.set_column(i, name, col) if i >= 0 else table.append_column(name, col)
@@ -186,13 +214,16 @@ def _write_frames(root: Path, preds: dict[int, dict], task_index: dict[int, int]
                 new = np.array([task_index.get(int(e), t) for e, t in zip(eps, old, strict=True)])
                 i = table.schema.get_field_index("task_index")
                 table = table.set_column(i, "task_index", pa.array(new, table.schema.field(i).type))
-            for e, s in starts.items():
-                persistent, events = _staged_rows(table, s, counts[e], preds.get(e))
+            for e, s, n in zip(firsts.tolist(), starts.tolist(), counts.tolist(), strict=True):
+                persistent, events = _staged_rows(table, s, n, preds.get(e))
                 staging = EpisodeStaging(stage, e)
                 staging.write("plan", persistent)
-                staging.write("vqa", events)
-            _write_table(table, path)
-        records = list(iter_episodes(root))
+                if events:  # a missing file reads as no rows
+                    staging.write("vqa", events)
+                records.append(_record(table, path, s, n, tasks))
+            tmp = path.with_suffix(path.suffix + ".tmp")
+            pq.write_table(table, tmp)
+            tmp.replace(path)
         LanguageColumnsWriter(drop_existing_subtask_index=False).write_all(records, stage, root)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
