@@ -39,6 +39,7 @@ from dataset_builder.language.inverse import parse
 from robodesc import annotate_write as W
 from robodesc.constants import BATCH_IMAGES, BATCH_REGIONS
 from robodesc.data import DatasetConfig, EpisodeIndex, JointSampling
+from robodesc.data.video import close_decoders
 from robodesc.evaluate import CheckpointError, load_checkpoint, resolve_checkpoint
 from robodesc.inference import caption_batch, make_batch
 
@@ -167,6 +168,10 @@ class Annotator:
         """(frames (2, 3, H, W) uint8 or None, (T, 14) trace) of episode position ``i``."""
         return (self.index.frames(i) if self.reads_frames else None), self.index.joints(i)
 
+    def warm(self) -> None:
+        """Builds what a first batch builds (the backbone's trace, the scene geometry), before a fork."""
+        make_batch(self.model, [self.read(0)], self.sampling, self.index.fps)
+
     def predict(self, positions: list[int], raw: list[tuple] | None = None) -> list[dict]:
         """The prediction lines of episode positions ``positions`` (``raw``: what ``read`` gave for them)."""
         raw = raw if raw is not None else [self.read(i) for i in positions]
@@ -178,11 +183,14 @@ class Annotator:
         ]
 
 
-_WORKER: dict[str, Annotator] = {}  # a worker process's own annotator
+_WORKER: dict[str, Annotator] = {}  # a worker process's own annotator (a forked one: its parent's)
 
 
 def _worker_init(cfg: AnnotateConfig) -> None:
     torch.set_num_threads(cfg.num_threads)
+    if "annotator" in _WORKER:  # forked: the model and all inherited, but not the parent's open videos
+        close_decoders()
+        return
     model, train_config = load_checkpoint(cfg.checkpoint)
     index = EpisodeIndex.load(cfg.dataset, required=(OBS_STATE,))
     _WORKER["annotator"] = Annotator(model, train_config, index, cfg.beam_size)
@@ -196,16 +204,27 @@ def _worker_predict(positions: list[int]) -> list[dict]:
 def _predictor(cfg: AnnotateConfig, annotator: Annotator, n_batches: int) -> Iterator[Callable]:
     """``predict(batches)`` -> each batch's predictions, in order: here, or in ``cfg.workers`` processes.
 
-    Workers are spawned (a fork would copy torch's thread pools) and load the model themselves: worth
-    it only when there are more batches than workers.
+    With one thread each, the workers are forked once this process holds all a batch needs (the model,
+    the backbone's trace, the scene geometry: seconds to build), and start at once. With more, they are
+    spawned and load the model themselves (OpenMP hangs in a forked child that starts several threads):
+    worth it only when there are more batches than workers.
     """
     workers = min(cfg.workers, n_batches)
     if workers <= 1:
         yield lambda batches: map(annotator.predict, batches)
         return
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(cfg,)) as pool:
-        yield lambda batches: pool.map(_worker_predict, batches)
+    fork = cfg.num_threads == 1
+    if fork:
+        annotator.warm()
+        _WORKER["annotator"] = annotator
+    ctx = multiprocessing.get_context("fork" if fork else "spawn")
+    try:
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(cfg,)) as pool:
+            if fork:  # every worker forked now, before this process starts other threads (tqdm's)
+                pool.submit(int).result()
+            yield lambda batches: pool.map(_worker_predict, batches)
+    finally:
+        _WORKER.pop("annotator", None)
 
 
 def annotate(cfg: AnnotateConfig) -> AnnotateSummary:
@@ -233,9 +252,9 @@ def annotate(cfg: AnnotateConfig) -> AnnotateSummary:
     wanted = set(index.episode_ids)
     todo = [i for i, e in enumerate(index.episode_ids) if e not in done]
     skipped = len(wanted) - len(todo)
-    bar = tqdm(total=len(todo), desc="annotate", unit="ep", disable=not cfg.progress)
     batches = [todo[s : s + cfg.batch_size] for s in range(0, len(todo), cfg.batch_size)]
-    with _predictor(cfg, annotator, len(batches)) as predict:
+    with _predictor(cfg, annotator, len(batches)) as predict:  # before the bar starts its thread
+        bar = tqdm(total=len(todo), desc="annotate", unit="ep", disable=not cfg.progress)
         for preds in predict(batches):  # in order, as each batch is done
             lines = [{**p, "checkpoint": ckpt} for p in preds]
             W.append_journal(journal, lines)

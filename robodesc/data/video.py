@@ -32,6 +32,11 @@ def _decoder(path: str):
     return VideoDecoder(path, seek_mode="exact", num_ffmpeg_threads=1)
 
 
+def close_decoders() -> None:
+    """Drops this process's open decoders (a forked process must not read through its parent's files)."""
+    _decoder.cache_clear()
+
+
 def decode_frames(path: Path | str, timestamps: Sequence[float], backend: str) -> Tensor:
     """The frames shown at ``timestamps`` (s) of the video at ``path``: (N, 3, H, W) uint8.
 

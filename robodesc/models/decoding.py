@@ -85,15 +85,15 @@ class StepRows:
 
     Attributes:
         runs: (start, stop) ranges of the rows that matter, one row per distinct parent.
-        dups: (D,) the other rows that matter.
-        dup_src: (D,) a row of ``runs`` with each dup's parent.
+        dups: The other rows that matter.
+        dup_src: For each of ``dups``, a row of ``runs`` with its parent.
         decided: (B,) the examples decided so far.
         buffers: Scratch tensors a step keeps for the whole search (``buffer``).
     """
 
     runs: list[tuple[int, int]]
-    dups: Tensor
-    dup_src: Tensor
+    dups: list[int]
+    dup_src: list[int]
     decided: Tensor
     buffers: dict = field(default_factory=dict)
 
@@ -118,19 +118,22 @@ class StepRows:
 
     @classmethod
     def of(cls, parents: Tensor, keep: Tensor, decided: Tensor, buffers: dict) -> StepRows:
-        """From each row's parent row (N,) and whether it matters (N,) bool."""
-        live = keep.nonzero().squeeze(1)  # (L,)
-        first, slot = torch.unique(parents[live], return_inverse=True)
-        rep = torch.full_like(first, len(keep)).scatter_reduce_(0, slot, live, "amin")  # first row of each
-        src = rep[slot]  # (L,)
-        dup = live != src
+        """From each row's parent row (N,) and whether it matters (N,) bool (a Python loop: N is small)."""
+        first: dict[int, int] = {}  # parent -> its lowest row that matters
+        dups, src = [], []
+        for row, (parent, alive) in enumerate(zip(parents.tolist(), keep.tolist(), strict=True)):
+            if alive and parent in first:
+                dups.append(row)
+                src.append(first[parent])
+            elif alive:
+                first[parent] = row
         runs: list[tuple[int, int]] = []
-        for row in rep.sort().values.tolist():
+        for row in sorted(first.values()):
             if runs and runs[-1][1] == row:
                 runs[-1] = (runs[-1][0], row + 1)
             else:
                 runs.append((row, row + 1))
-        return cls(runs, live[dup], src[dup], decided, buffers)
+        return cls(runs, dups, src, decided, buffers)
 
 
 def _decided(beam_scores: Tensor, finished: Tensor) -> Tensor:

@@ -159,32 +159,32 @@ class CaptionGeneration:
         off = self.check_off(off)
         check_batch_keys(batch, self.config.input_keys, self.config.label)
         memory = self.encode_for_decoding(batch, off)
+        with torch.inference_mode():  # less work per op (no version counters); the results are copied out
+            out = self._search(memory, strategy, max_len - 1, beam_size, return_attention)
+        attention = None if out.image_attention is None else out.image_attention.clone()
+        return GenerationOutput(out.tokens.clone(), out.scores.clone(), attention, memory)
+
+    def _search(
+        self, memory: Any, strategy: DecodeStrategy, n_steps: int, beam_size: int, keep_attention: bool
+    ) -> GenerationOutput:
+        """Greedy or beam search from the encoded batch (``generate_ids``)."""
         state = self.initial_state(memory)
         B, device = state.shape[0], state.device
         if strategy == DecodeStrategy.GREEDY:
-            out = greedy_search(
-                lambda tokens, s: self.step(tokens, s, memory),
-                state,
-                batch_size=B,
-                n_steps=max_len - 1,
-                device=device,
-                keep_attention=return_attention,
-            )
-        else:  # encoded once per example, then shared by its beams: (B, ...) -> (B * K, ...), example-major
-            beams = memory.repeat_interleave(beam_size)
-            out = beam_search(
-                lambda tokens, s, *rows: self.step(tokens, s, beams, *rows),
-                state.repeat_interleave(beam_size, dim=0),
-                reorder=lambda s, index: s.index_select(0, index),
-                batch_size=B,
-                beam_size=beam_size,
-                n_steps=max_len - 1,
-                device=device,
-                keep_attention=return_attention,
-                live_rows=self.steps_on_live_rows,
-            )
-        out.memory = memory
-        return out
+            step = lambda tokens, s: self.step(tokens, s, memory)  # noqa: E731
+            return greedy_search(step, state, B, n_steps, device, keep_attention)
+        beams = memory.repeat_interleave(beam_size)  # encoded once, shared by the beams: example-major
+        return beam_search(
+            lambda tokens, s, *rows: self.step(tokens, s, beams, *rows),
+            state.repeat_interleave(beam_size, dim=0),
+            reorder=lambda s, index: s.index_select(0, index),
+            batch_size=B,
+            beam_size=beam_size,
+            n_steps=n_steps,
+            device=device,
+            keep_attention=keep_attention,
+            live_rows=self.steps_on_live_rows,
+        )
 
     @torch.no_grad()
     def generate(
@@ -265,7 +265,7 @@ class CaptionGeneration:
             inputs = torch.cat([tokens.new_full((B, 1), SOS_ID), tokens[:, :-1]], dim=1)  # (B, L)
             probs = torch.empty(B * n_passes, L, device=tokens.device)
             rows = torch.arange(B, device=tokens.device).repeat_interleave(n_passes)  # (B * n_passes,)
-            with self.mc_dropout():
+            with self.mc_dropout(), torch.inference_mode():  # ``probs`` is made outside: a plain tensor
                 for start in range(0, rows.numel(), max_rows):
                     idx = rows[start : start + max_rows]
                     sub = {k: batch[k].index_select(0, idx) for k in self.config.input_keys}

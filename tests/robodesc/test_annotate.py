@@ -65,7 +65,7 @@ def unlabeled(dataset_copy) -> Path:
 
 def run(checkpoint, root: Path, **kw):
     return annotate(AnnotateConfig(checkpoint=str(checkpoint), dataset=DatasetConfig(root=str(root)),
-                                   progress=False, num_threads=1, **kw))  # fmt: skip
+                                   progress=False, **{"num_threads": 1, **kw}))  # fmt: skip
 
 
 def test_annotates_an_unlabeled_dataset_into_a_new_one(trained_checkpoint, unlabeled, tmp_path):
@@ -152,12 +152,15 @@ def test_a_rerun_continues_after_a_crash_and_skips_what_is_done(trained_checkpoi
     assert (out / "meta" / "info.json").stat().st_mtime_ns == stamp  # nothing rewritten
 
 
-def test_the_annotator_says_what_describe_says(trained_checkpoint, recorded, tmp_path):
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_annotator_says_what_describe_says(trained_checkpoint, recorded, tmp_path, threads):
     from robodesc.describe import DescribeConfig, describe
 
-    # one episode a batch, two worker processes: each episode predicted in a spawned worker
+    # one episode a batch, two worker processes: each episode predicted in a worker, forked with one
+    # thread, spawned with two
     out = tmp_path / "out"
-    summary = run(trained_checkpoint, recorded.test, output_root=str(out), batch_size=1, workers=2)
+    summary = run(trained_checkpoint, recorded.test, output_root=str(out), batch_size=1, workers=2,
+                  num_threads=threads)  # fmt: skip
     assert summary.predicted == 2
     journal = W.read_journal(tmp_path / "out" / "meta" / W.JOURNAL_FILE)
     for episode in (0, 1):

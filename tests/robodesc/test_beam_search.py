@@ -141,7 +141,7 @@ def test_live_sum_without_shared_states_computes_every_live_row():
     query, keys, values = torch.randn(6, 32), torch.randn(6, 5, 32), torch.randn(6, 5, 32)
     keep = torch.tensor([True, True, False, True, True, True])
     rows = StepRows.of(torch.tensor([0, 0, 2, 3, 3, 5]), keep, torch.zeros(2, dtype=torch.bool), {})
-    assert rows.dups.tolist() == [1, 4]  # said to share a parent with rows 0 and 3
+    assert rows.dups == [1, 4]  # said to share a parent with rows 0 and 3
     with torch.no_grad():
         context, weights = attention(query, keys, values, rows)
         ref_context, ref_weights = attention(query, keys, values)

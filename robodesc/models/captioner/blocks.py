@@ -72,8 +72,8 @@ class AdditiveAttention(nn.Module):
         summed = rows.buffer(self, keys)
         for start, stop in rows.runs:
             torch.add(keys[start:stop], q[start:stop].unsqueeze(1), out=summed[start:stop]).tanh_()
-        same = torch.equal(q.index_select(0, rows.dups), q.index_select(0, rows.dup_src))
-        for dup, src in zip(rows.dups.tolist(), rows.dup_src.tolist(), strict=True):
+        same = torch.equal(q[rows.dups], q[rows.dup_src])
+        for dup, src in zip(rows.dups, rows.dup_src, strict=True):
             if same:  # one parent, one state: its sum copied
                 summed[dup].copy_(summed[src])
             else:

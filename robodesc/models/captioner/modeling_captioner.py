@@ -121,7 +121,7 @@ class CaptionerModel(RobodescModel):
         logits[:, [PAD_ID, SOS_ID]] = float("-inf")
         return logits.log_softmax(dim=-1), hidden, image_weights
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict_roles(
         self, batch: dict[str, Tensor], memory: EncoderMemory | None = None
     ) -> list[dict[str, str]] | None:
