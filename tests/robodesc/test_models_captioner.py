@@ -566,3 +566,30 @@ def test_nothing_forbids_a_held_object_never_seen_with_the_task():
     tags = parse(sentence)
     assert tags["action"] == "exchange" and tags["object"] == "glass" and tags["color"] == "orange", sentence
     assert model.predict_tags(batch)[0]["object"] == "glass"
+
+
+@pytest.mark.parametrize("shape", [(2, 3, 8, 8), (1, 4, 7, 9), (3, 5, 6)])
+def test_pair_max_pool_equals_max_pool_2d(shape):
+    from torch import nn
+
+    from robodesc.models.captioner.blocks import PairMaxPool, pair_max_pools
+
+    x = torch.randn(*shape)
+    x.view(-1)[3] = float("nan")
+    pools = nn.Sequential(nn.MaxPool2d(2), nn.MaxPool2d(3), nn.MaxPool2d(2, ceil_mode=True))
+    pair_max_pools(pools)
+    assert [type(m) for m in pools] == [PairMaxPool, nn.MaxPool2d, nn.MaxPool2d]
+    with torch.no_grad():
+        torch.testing.assert_close(pools[0](x), nn.MaxPool2d(2)(x), rtol=0, atol=0, equal_nan=True)
+    y = x.nan_to_num().requires_grad_()
+    pools[0](y).sum().backward()  # with a gradient: max_pool2d's own backward
+    z = x.nan_to_num().requires_grad_()
+    nn.MaxPool2d(2)(z).sum().backward()
+    assert torch.equal(y.grad, z.grad)
+
+
+def test_the_captioner_pools_its_crops_by_pair_max():
+    from robodesc.models.captioner.blocks import PairMaxPool
+
+    model = CaptionerModel(small_config(grounded=True))
+    assert any(isinstance(m, PairMaxPool) for m in model.modules())

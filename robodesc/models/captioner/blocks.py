@@ -81,6 +81,39 @@ class AdditiveAttention(nn.Module):
         return summed
 
 
+class PairMaxPool(nn.MaxPool2d):
+    """``nn.MaxPool2d(2)`` that, with no gradient to record, takes the larger of four strided quarters.
+
+    The same values (each 2 x 2 window's largest, NaN included); several times faster on a CPU, where
+    ``max_pool2d`` also finds every window's argmax for a backward pass that inference never runs.
+    """
+
+    def forward(self, x: Tensor) -> Tensor:
+        """(..., H, W) -> (..., H // 2, W // 2)."""
+        if torch.is_grad_enabled() and x.requires_grad:
+            return super().forward(x)
+        x = x[..., : x.shape[-2] // 2 * 2, : x.shape[-1] // 2 * 2]
+        return torch.maximum(
+            torch.maximum(x[..., 0::2, 0::2], x[..., 0::2, 1::2]),
+            torch.maximum(x[..., 1::2, 0::2], x[..., 1::2, 1::2]),
+        )
+
+
+def pair_max_pools(module: nn.Module) -> None:
+    """Makes every plain ``nn.MaxPool2d(2)`` under ``module`` (the crop encoders') a ``PairMaxPool``."""
+    plain = {
+        "kernel_size": 2,
+        "stride": 2,
+        "padding": 0,
+        "dilation": 1,
+        "ceil_mode": False,
+        "return_indices": False,
+    }
+    for m in module.modules():
+        if type(m) is nn.MaxPool2d and all(getattr(m, k) in (v, (v, v)) for k, v in plain.items()):
+            m.__class__ = PairMaxPool
+
+
 class ContextSelfAttention(nn.Module):
     """Additive self-attention over the set of context vectors ``{C_i, C_j}`` (eq. 3.8).
 

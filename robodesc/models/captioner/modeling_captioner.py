@@ -19,6 +19,7 @@ from dataset_builder.language.tagsets import other_agent
 from robodesc.constants import BATCH_ROLES, BATCH_TOKENS
 from robodesc.data.vocab import PAD_ID, SOS_ID, Vocabulary
 from robodesc.models.base import RobodescModel
+from robodesc.models.captioner.blocks import pair_max_pools
 from robodesc.models.captioner.configuration_captioner import CaptionerConfig
 from robodesc.models.captioner.grounded import ACTIONS, role_values
 from robodesc.models.captioner.network import Captioner, EncoderMemory
@@ -47,6 +48,7 @@ class CaptionerModel(RobodescModel):
     def __init__(self, config: CaptionerConfig, vocab: Vocabulary | None = None) -> None:
         super().__init__(config, vocab)  # checks len(vocab) == config.vocab_size
         self.model = Captioner(config)
+        pair_max_pools(self.model)  # the same values, faster without a gradient
 
     # ---------------------------------------------------------------------------- fitted statistics
     def fit_data_statistics(self, train_set) -> None:
