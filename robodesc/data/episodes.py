@@ -25,12 +25,14 @@ from torch import Tensor
 
 from dataset_builder.dataset_files import missing_files_message
 from dataset_builder.features import CAPTIONS, LANGUAGE_PERSISTENT, OBS_IMAGE, OBS_STATE, SEED, TAGS
+from robodesc.data.local import LocalFrames
 from robodesc.data.video import default_backend
 
 logger = logging.getLogger(__name__)
 
 # Features every robodesc captioning dataset must carry (the task string is lerobot's own).
 REQUIRED_FEATURES = (OBS_STATE, TAGS, CAPTIONS, SEED)
+FRAME_COLUMNS = (OBS_STATE, TAGS, CAPTIONS, SEED)  # the per-frame columns an index reads when opened
 
 
 class DatasetFormatError(ValueError):
@@ -162,28 +164,27 @@ class EpisodeIndex:
             raise DatasetFormatError(f"Dataset {config.name} has no episodes.")
         self.episode_ids = wanted
         ep_rows = [episodes[e] for e in wanted]
-        table = dataset.hf_dataset.data  # pyarrow table: column access decodes no video
-        index_col = table.column("index").to_numpy()
+        index_col = self._column("index").to_numpy()  # column access decodes no video
         starts = np.searchsorted(index_col, [r["dataset_from_index"] for r in ep_rows])
         self._starts = starts.astype(np.int64)
         self._lengths = np.array([r["length"] for r in ep_rows], dtype=np.int64)
-        ep_col = table.column("episode_index").to_numpy()
+        ep_col = self._column("episode_index").to_numpy()
         for e, s, n in zip(wanted, self._starts, self._lengths, strict=True):
             if s + n > len(ep_col) or ep_col[s] != e or ep_col[s + n - 1] != e:
                 raise DatasetFormatError(
                     f"Dataset {config.name}: rows of episode {e} are not where meta says."
                 )
-        states = _fixed_list_to_numpy(table.column(OBS_STATE))  # (N_frames, 14)
+        states = _fixed_list_to_numpy(self._column(OBS_STATE))  # (N_frames, 14)
         self._states = torch.from_numpy(states)
-        self._timestamps = table.column("timestamp").to_numpy()
+        self._timestamps = self._column("timestamp").to_numpy()
         first_rows = self._starts.tolist()
-        names = table.column_names  # an unlabeled dataset (`required`) may lack the language features
-        self.tags: list[str] = [table.column(TAGS)[r].as_py() if TAGS in names else "" for r in first_rows]
-        seeds = table.column(SEED).to_numpy() if SEED in names else np.full(len(table), -1)
+        # an unlabeled dataset (`required`) may lack the language features
+        tags, seeds, captions = (self._column(k) for k in (TAGS, SEED, CAPTIONS))
+        self.tags: list[str] = [tags[r].as_py() if tags is not None else "" for r in first_rows]
+        seeds = seeds.to_numpy() if seeds is not None else np.full(len(index_col), -1)
         self.seeds: list[int] = [int(np.asarray(seeds[r]).reshape(-1)[0]) for r in first_rows]
         self.paraphrases: list[list[str]] = [
-            json.loads(table.column(CAPTIONS)[r].as_py() or "[]") if CAPTIONS in names else []
-            for r in first_rows
+            json.loads(captions[r].as_py() or "[]") if captions is not None else [] for r in first_rows
         ]
         self.tasks: list[str] = [_first_task(r["tasks"]) for r in ep_rows]
         self._video_key = OBS_IMAGE if OBS_IMAGE in meta.video_keys else None
@@ -229,15 +230,25 @@ class EpisodeIndex:
                 raise DatasetFormatError(f"Dataset {missing}")
             repo_id = repo_id or f"local/{root.name}"
         try:
-            ds = LeRobotDataset(
-                repo_id, root=config.root, revision=config.revision, video_backend=config.video_backend
-            )
+            if config.root is not None and features.get(OBS_IMAGE, {"dtype": "video"})["dtype"] == "video":
+                ds = LocalFrames.open(repo_id, Path(config.root), FRAME_COLUMNS, config.revision)
+            else:  # a Hub dataset, or frames stored as images: lerobot decodes them
+                ds = LeRobotDataset(
+                    repo_id, root=config.root, revision=config.revision, video_backend=config.video_backend
+                )
         except Exception as e:
             raise DatasetFormatError(f"Could not open dataset {config.name}: {type(e).__name__}: {e}") from e
         return cls(config, ds, required)
 
     def __len__(self) -> int:
         return len(self.episode_ids)
+
+    def _column(self, name: str) -> object:
+        """Column ``name`` of every frame (a pyarrow ``ChunkedArray``), or None if the dataset has none."""
+        if isinstance(self._ds, LocalFrames):
+            return self._ds.column(name)
+        table = self._ds.hf_dataset.data
+        return table.column(name) if name in table.column_names else None
 
     def with_episodes(self, episodes: list[int] | None) -> EpisodeIndex:
         """The same dataset with another episode selection (None: all), without reopening it."""
@@ -290,10 +301,10 @@ class EpisodeIndex:
 
         Empty for a dataset recorded without them (or without lerobot's language columns).
         """
-        table = self._ds.hf_dataset.data
-        if LANGUAGE_PERSISTENT not in table.column_names:
+        column = self._column(LANGUAGE_PERSISTENT)
+        if column is None:
             return []
-        rows = table.column(LANGUAGE_PERSISTENT)[int(self._starts[i])].as_py() or []
+        rows = column[int(self._starts[i])].as_py() or []
         return sorted((float(r["timestamp"]), r["content"]) for r in rows if r["style"] == "subtask")
 
     def captions(self, i: int) -> list[str]:
