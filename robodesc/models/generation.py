@@ -50,6 +50,8 @@ class CaptionGeneration:
 
     # Rows per forward of the stochastic forward pass (bounds its memory).
     stochastic_rows: ClassVar[int] = 1024
+    # Whether ``step`` takes a beam search's ``StepRows`` as a fourth argument.
+    steps_on_live_rows: ClassVar[bool] = False
 
     @abc.abstractmethod
     def teacher_forced_logits(self, batch: dict[str, Tensor], inputs: Tensor) -> Tensor:
@@ -90,10 +92,13 @@ class CaptionGeneration:
         """
         return {}
 
-    def finish_sentences(self, sentences: list[str], batch: dict[str, Tensor]) -> list[str]:
+    def finish_sentences(
+        self, sentences: list[str], batch: dict[str, Tensor], memory: Any = None
+    ) -> list[str]:
         """The decoded sentences as the model gives them out.
 
-        Unchanged by default; a model that writes open value slots fills them here.
+        Unchanged by default; a model that writes open value slots fills them here. ``memory``: the batch as
+        ``encode_for_decoding`` gave it (``GenerationOutput.memory``), not encoded again when given.
         """
         return sentences
 
@@ -154,28 +159,31 @@ class CaptionGeneration:
         off = self.check_off(off)
         check_batch_keys(batch, self.config.input_keys, self.config.label)
         memory = self.encode_for_decoding(batch, off)
+        with torch.inference_mode():  # less work per op (no version counters); the results are copied out
+            out = self._search(memory, strategy, max_len - 1, beam_size, return_attention)
+        attention = None if out.image_attention is None else out.image_attention.clone()
+        return GenerationOutput(out.tokens.clone(), out.scores.clone(), attention, memory)
+
+    def _search(
+        self, memory: Any, strategy: DecodeStrategy, n_steps: int, beam_size: int, keep_attention: bool
+    ) -> GenerationOutput:
+        """Greedy or beam search from the encoded batch (``generate_ids``)."""
         state = self.initial_state(memory)
         B, device = state.shape[0], state.device
         if strategy == DecodeStrategy.GREEDY:
-            return greedy_search(
-                lambda tokens, s: self.step(tokens, s, memory),
-                state,
-                batch_size=B,
-                n_steps=max_len - 1,
-                device=device,
-                keep_attention=return_attention,
-            )
-        # Encoded once per example, then shared by its beams: (B, ...) -> (B * K, ...), example-major.
-        memory = memory.repeat_interleave(beam_size)
+            step = lambda tokens, s: self.step(tokens, s, memory)  # noqa: E731
+            return greedy_search(step, state, B, n_steps, device, keep_attention)
+        beams = memory.repeat_interleave(beam_size)  # encoded once, shared by the beams: example-major
         return beam_search(
-            lambda tokens, s: self.step(tokens, s, memory),
+            lambda tokens, s, *rows: self.step(tokens, s, beams, *rows),
             state.repeat_interleave(beam_size, dim=0),
             reorder=lambda s, index: s.index_select(0, index),
             batch_size=B,
             beam_size=beam_size,
-            n_steps=max_len - 1,
+            n_steps=n_steps,
             device=device,
-            keep_attention=return_attention,
+            keep_attention=keep_attention,
+            live_rows=self.steps_on_live_rows,
         )
 
     @torch.no_grad()
@@ -210,7 +218,7 @@ class CaptionGeneration:
                 f"{type(self).__name__}.generate needs a vocabulary: pass `vocab=` or use generate_ids()."
             )
         out = self.generate_ids(batch, max_len, strategy, beam_size, return_attention, off)
-        sentences = self.finish_sentences(self.vocab.decode_batch(out.tokens.tolist()), batch)
+        sentences = self.finish_sentences(self.vocab.decode_batch(out.tokens.tolist()), batch, out.memory)
         if not return_attention:
             return sentences
         if out.image_attention is None:
@@ -257,7 +265,7 @@ class CaptionGeneration:
             inputs = torch.cat([tokens.new_full((B, 1), SOS_ID), tokens[:, :-1]], dim=1)  # (B, L)
             probs = torch.empty(B * n_passes, L, device=tokens.device)
             rows = torch.arange(B, device=tokens.device).repeat_interleave(n_passes)  # (B * n_passes,)
-            with self.mc_dropout():
+            with self.mc_dropout(), torch.inference_mode():  # ``probs`` is made outside: a plain tensor
                 for start in range(0, rows.numel(), max_rows):
                     idx = rows[start : start + max_rows]
                     sub = {k: batch[k].index_select(0, idx) for k in self.config.input_keys}
