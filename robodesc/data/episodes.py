@@ -32,7 +32,6 @@ logger = logging.getLogger(__name__)
 
 # Features every robodesc captioning dataset must carry (the task string is lerobot's own).
 REQUIRED_FEATURES = (OBS_STATE, TAGS, CAPTIONS, SEED)
-FRAME_COLUMNS = (OBS_STATE, TAGS, CAPTIONS, SEED)  # the per-frame columns an index reads when opened
 
 
 class DatasetFormatError(ValueError):
@@ -231,7 +230,7 @@ class EpisodeIndex:
             repo_id = repo_id or f"local/{root.name}"
         try:
             if config.root is not None and features.get(OBS_IMAGE, {"dtype": "video"})["dtype"] == "video":
-                ds = LocalFrames.open(repo_id, Path(config.root), FRAME_COLUMNS, config.revision)
+                ds = LocalFrames.open(repo_id, Path(config.root), REQUIRED_FEATURES, config.revision)
             else:  # a Hub dataset, or frames stored as images: lerobot decodes them
                 ds = LeRobotDataset(
                     repo_id, root=config.root, revision=config.revision, video_backend=config.video_backend

@@ -27,18 +27,21 @@ class LocalFrames:
         root: The dataset folder.
         files: Its frames' parquet files, in order.
         table: The columns read so far, every file's rows in order.
+        names: Every column the files hold (read once, from the first file's schema).
     """
 
     meta: Any
     root: Path
     files: list[Path]
     table: pa.Table = field(repr=False)
+    names: frozenset[str] = frozenset()
 
     @classmethod
     def open(
         cls, repo_id: str, root: Path, columns: tuple[str, ...], revision: str | None = None
     ) -> LocalFrames:
         """The metadata of ``root`` and its frames' ``columns`` that exist, with ``INDEX_COLUMNS``."""
+        import pyarrow.parquet as pq
         from lerobot.datasets import LeRobotDatasetMetadata
 
         meta = LeRobotDatasetMetadata(repo_id, root=root, revision=revision)
@@ -47,14 +50,12 @@ class LocalFrames:
             raise FileNotFoundError(f"{root}/data holds no parquet file")
         wanted = dict.fromkeys(INDEX_COLUMNS + columns)
         names = [n for n in wanted if n in meta.features or n in INDEX_COLUMNS]
-        return cls(meta, Path(root), files, _read(files, names))
+        return cls(meta, Path(root), files, _read(files, names), frozenset(pq.read_schema(files[0]).names))
 
     def column(self, name: str) -> pa.ChunkedArray | None:
         """Column ``name`` of every frame (read from the files on first use), or None if they have none."""
         if name not in self.table.column_names:
-            import pyarrow.parquet as pq
-
-            if name not in pq.read_schema(self.files[0]).names:
+            if name not in self.names:
                 return None
             self.table = self.table.append_column(name, _read(self.files, [name]).column(name))
         return self.table.column(name)
